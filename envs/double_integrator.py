@@ -45,12 +45,12 @@ class DoubleIntegrator(Problem):
         return (-self.domain, -self.domain), (self.domain, self.domain)
 
     def _step(self, x, u, d):
-        x1, x2 = x.unbind(-1)
-        a = (u + d)[..., 0]
-        return torch.stack((x1 + self.dt * x2 + self.dt**2 * a, x2 + self.dt * a), dim=-1)
+        x1, x2 = x
+        a = u[0] + d[0]
+        return self._stack((x1 + self.dt * x2 + self.dt**2 * a, x2 + self.dt * a))
 
     def target_margin(self, x):
-        x1, _ = self._coords(x)
+        x1 = self._coords(x)[0]
         return self.target_radius - (x1 - self.target_center).abs()
 
     def safety_margin(self, x):

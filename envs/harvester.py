@@ -65,17 +65,16 @@ class Harvester(Problem):
         )
 
     def _step(self, x, u, d):
-        x1, x2, th, v, x5 = x.unbind(-1)
+        x1, x2, th, v, x5 = x
         dt = self.dt
-        return torch.stack(
+        return self._stack(
             (
                 x1 + dt * (torch.cos(th) * v - x5 - self.harvester_speed),
                 x2 + dt * torch.sin(th) * v,
-                wrap_angle(th + dt * u[..., 0]),
-                torch.clamp(v + dt * u[..., 1], -self.speed_max, self.speed_max),
-                torch.clamp(x5 + dt * d[..., 0], 0.0, self.x5_max),
-            ),
-            dim=-1,
+                wrap_angle(th + dt * u[0]),
+                torch.clamp(v + dt * u[1], -self.speed_max, self.speed_max),
+                torch.clamp(x5 + dt * d[0], 0.0, self.x5_max),
+            )
         )
 
     def target_margin(self, x):

@@ -66,17 +66,21 @@ class Problem:
     def sample_bounds(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
         raise NotImplementedError
 
-    def _box(self, which: str, dtype=torch.float32, device="cpu") -> tuple[torch.Tensor, torch.Tensor]:
-        """(low, high) of a box as tensors, cached per dtype and device."""
-        cache = self.__dict__.setdefault("_box_cache", {})
-        key = (which, dtype, torch.device(device))
+    def _const(self, name: str, values, dtype=torch.float32, device="cpu") -> torch.Tensor:
+        """A constant as a tensor, cached per name, dtype and device."""
+        cache = self.__dict__.setdefault("_tensor_cache", {})
+        key = (name, dtype, torch.device(device))
         if key not in cache:
-            low, high = getattr(self, f"{which}_bounds")
-            cache[key] = (
-                torch.tensor(low, dtype=dtype, device=device),
-                torch.tensor(high, dtype=dtype, device=device),
-            )
+            cache[key] = torch.tensor(values, dtype=dtype, device=device)
         return cache[key]
+
+    def _box(self, which: str, dtype=torch.float32, device="cpu") -> tuple[torch.Tensor, torch.Tensor]:
+        """(low, high) of the ``control``, ``disturbance`` or ``sample`` box as tensors."""
+        low, high = getattr(self, f"{which}_bounds")
+        return (
+            self._const(f"{which}_low", low, dtype, device),
+            self._const(f"{which}_high", high, dtype, device),
+        )
 
     @property
     def control_low(self) -> torch.Tensor:
@@ -107,19 +111,17 @@ class Problem:
         if not isinstance(t, torch.Tensor):
             raise TypeError(f"{self.name}: {what} must be a torch.Tensor, got {type(t).__name__}")
         if t.ndim == 0 or t.shape[-1] != size:
-            raise ValueError(
-                f"{self.name}: {what} must have shape (..., {size}), got {tuple(t.shape)}"
-            )
+            raise ValueError(f"{self.name}: {what} must have shape (..., {size}), got {tuple(t.shape)}")
 
     def check_finite(self, t: torch.Tensor, what: str) -> None:
         """Raise ``ValueError`` naming ``what`` and the offending entries if ``t`` is not finite."""
+        if bool(torch.isfinite(t).all()):
+            return
         bad = ~torch.isfinite(t)
         if bad.any():
             idx = bad.nonzero().tolist()
             shown = ", ".join(str(tuple(i)) for i in idx[:5]) + (" ..." if len(idx) > 5 else "")
-            raise ValueError(
-                f"{self.name}: non-finite {what} ({int(bad.sum())} entries, at {shown})"
-            )
+            raise ValueError(f"{self.name}: non-finite {what} ({int(bad.sum())} entries, at {shown})")
 
     # ----------------------------------------------------------------- game
     def clip_control(self, u: torch.Tensor) -> torch.Tensor:
@@ -138,11 +140,15 @@ class Problem:
         self._check_last_dim(x, self.state_dim, "state")
         self._check_last_dim(u, self.control_dim, "control action")
         self._check_last_dim(d, self.disturbance_dim, "disturbance action")
-        u = self.clip_control(u.to(x.dtype))
-        d = self.clip_disturbance(d.to(x.dtype))
-        return self._step(x, u, d)
+        batch = torch.broadcast_shapes(x.shape[:-1], u.shape[:-1], d.shape[:-1])
+        x = x.expand(*batch, self.state_dim)
+        u = self.clip_control(u.to(x.dtype)).expand(*batch, self.control_dim)
+        d = self.clip_disturbance(d.to(x.dtype)).expand(*batch, self.disturbance_dim)
+        return self._step(self._coords(x), u.movedim(-1, 0), d.movedim(-1, 0))
 
     def _step(self, x: torch.Tensor, u: torch.Tensor, d: torch.Tensor) -> torch.Tensor:
+        """``f`` on coordinate-first tensors ``x [n, *B]``, ``u [m_u, *B]``, ``d [m_d, *B]``
+        (clipped, same batch shape); returns ``[*B, n]`` (use ``_stack``)."""
         raise NotImplementedError
 
     def target_margin(self, x: torch.Tensor) -> torch.Tensor:
@@ -170,12 +176,23 @@ class Problem:
         if device is None:
             device = generator.device if generator is not None else "cpu"
         low, high = self._box("sample", dtype, device)
-        r = torch.rand(int(n), self.state_dim, generator=generator, dtype=dtype, device=device)
-        return low + r * (high - low)
+        r = torch.rand(self.state_dim, int(n), generator=generator, dtype=dtype, device=device)
+        return low + r.T * (high - low)  # coordinate-major storage, see ``_stack``
 
-    def _coords(self, x: torch.Tensor) -> list[torch.Tensor]:
+    def _coords(self, x: torch.Tensor) -> torch.Tensor:
+        """State coordinates first: ``[n, *batch]`` (a view; contiguous rows for ``_stack`` output)."""
         self._check_last_dim(x, self.state_dim, "state")
-        return list(x.unbind(-1))
+        return x.movedim(-1, 0)
+
+    @staticmethod
+    def _stack(coords) -> torch.Tensor:
+        """Inverse of ``_coords``: ``[*batch, n]`` stored coordinate-major.
+
+        Stacking along a new last dimension writes strided memory and costs several times
+        more than the dynamics on CPU; the coordinate-major view keeps every coordinate
+        contiguous for the next step.
+        """
+        return torch.stack(tuple(coords), dim=0).movedim(0, -1)
 
     def describe(self) -> dict:
         """The problem's constants, as plain data (for checkpoints and run directories)."""

@@ -18,9 +18,7 @@ def problem_class(name: str) -> type[Problem]:
     try:
         return PROBLEMS[name]
     except (KeyError, TypeError):
-        raise ValueError(
-            f"unknown problem {name!r}; valid names: {', '.join(sorted(PROBLEMS))}"
-        ) from None
+        raise ValueError(f"unknown problem {name!r}; valid names: {', '.join(sorted(PROBLEMS))}") from None
 
 
 def get_problem(name: str, **overrides) -> Problem:
@@ -34,8 +32,7 @@ def get_problem(name: str, **overrides) -> Problem:
     unknown = sorted(set(overrides) - set(fields))
     if unknown:
         raise ValueError(
-            f"unknown constant(s) {unknown} for problem {name!r}; "
-            f"valid constants: {', '.join(fields)}"
+            f"unknown constant(s) {unknown} for problem {name!r}; valid constants: {', '.join(fields)}"
         )
     clean = {}
     for key, value in overrides.items():

@@ -11,6 +11,11 @@ from .problem import Problem
 _AXES = ("x", "y", "z")
 
 
+def _norm(v: torch.Tensor) -> torch.Tensor:
+    """Euclidean norm over the leading (coordinate) dim (``linalg.vector_norm(dim=0)`` is ~30x slower)."""
+    return (v * v).sum(0).sqrt()
+
+
 @dataclasses.dataclass(frozen=True)
 class VTOL(Problem):
     """18-D game: ego VTOL ``(p_e, v_e)`` and two PD-controlled VTOLs ``(p_1, v_1, p_2, v_2)``.
@@ -20,9 +25,7 @@ class VTOL(Problem):
     """
 
     name = "vtol"
-    state_names = tuple(
-        f"{body}_{q}{a}" for body in ("e", "1", "2") for q in ("p", "v") for a in _AXES
-    )
+    state_names = tuple(f"{body}_{q}{a}" for body in ("e", "1", "2") for q in ("p", "v") for a in _AXES)
     control_names = ("ax", "ay", "az")
     disturbance_names = ("wind_x", "wind_y")
 
@@ -60,38 +63,41 @@ class VTOL(Problem):
         high += (-1.0, 3.0, 1.0) + (0.5,) * 3
         return low, high
 
-    def _other(self, p, v, pbar):
-        pbar = torch.tensor(pbar, dtype=p.dtype, device=p.device)
-        a = torch.clamp(self.kp * (pbar - p) - self.kd * v, -self.other_accel_max, self.other_accel_max)
-        return p + self.dt * v, v + self.dt * a
+    def _column(self, name: str, values, like: torch.Tensor) -> torch.Tensor:
+        """A constant shaped to broadcast against coordinate-first tensors like ``like``."""
+        c = self._const(name, values, like.dtype, like.device)
+        return c.view(*c.shape, *([1] * (like.ndim - 1)))
 
     def _step(self, x, u, d):
-        pe, ve, p1, v1, p2, v2 = x.split(3, dim=-1)
-        dt = self.dt
-        wind = torch.cat((d, torch.zeros_like(d[..., :1])), dim=-1)
-        acc = u + wind
-        pe_n = pe + dt * ve
-        ve_n = torch.clamp(ve + dt * acc, -self.ego_speed_max, self.ego_speed_max)
-        p1_n, v1_n = self._other(p1, v1, self.pbar_1)
-        p2_n, v2_n = self._other(p2, v2, self.pbar_2)
-        return torch.cat(torch.broadcast_tensors(pe_n, ve_n, p1_n, v1_n, p2_n, v2_n), dim=-1)
+        batch = x.shape[1:]
+        bodies = x.reshape(6, 3, *batch)  # p_e, v_e, p_1, v_1, p_2, v_2
+        pe, ve = bodies[0], bodies[1]
+        p_o, v_o = bodies[2::2], bodies[3::2]  # the two other VTOLs, [2, 3, *B]
+        pbar = self._column("pbar_others", (self.pbar_1, self.pbar_2), pe)
+        a_o = torch.clamp(self.kp * (pbar - p_o) - self.kd * v_o, -self.other_accel_max, self.other_accel_max)
+        p_o = p_o + self.dt * v_o
+        v_o = v_o + self.dt * a_o
+        acc = torch.cat((u[:2] + d, u[2:]), dim=0)  # wind on the ego's x and y acceleration
+        pe = pe + self.dt * ve
+        ve = torch.clamp(ve + self.dt * acc, -self.ego_speed_max, self.ego_speed_max)
+        out = torch.stack((pe, ve, p_o[0], v_o[0], p_o[1], v_o[1]), dim=0)
+        return out.reshape(18, *batch).movedim(0, -1)
 
     def target_margin(self, x):
-        self._check_last_dim(x, self.state_dim, "state")
-        pe = x[..., 0:3]
-        pbar = torch.tensor(self.target_center, dtype=x.dtype, device=x.device)
-        return self.target_radius - torch.linalg.vector_norm(pe - pbar, dim=-1)
+        pe = self._coords(x)[0:3]
+        pbar = self._column("target_center", self.target_center, pe)
+        return self.target_radius - _norm(pe - pbar)
 
     def safety_margin(self, x):
-        self._check_last_dim(x, self.state_dim, "state")
-        pe, p1, p2 = x[..., 0:3], x[..., 6:9], x[..., 12:15]
+        c = self._coords(x)
+        pe, p1, p2 = c[0:3], c[6:9], c[12:15]
         two_r = 2 * self.vtol_radius
-        l1 = torch.linalg.vector_norm(pe - p1, dim=-1) - two_r
-        l2 = torch.linalg.vector_norm(pe - p2, dim=-1) - two_r
-        b = torch.tensor(self.building_center, dtype=x.dtype, device=x.device)
-        lb = torch.linalg.vector_norm(pe[..., :2] - b, dim=-1) - (self.building_radius + self.vtol_radius)
+        l1 = _norm(pe - p1) - two_r
+        l2 = _norm(pe - p2) - two_r
+        b = self._column("building_center", self.building_center, pe[:2])
+        lb = _norm(pe[:2] - b) - (self.building_radius + self.vtol_radius)
         l_dom = torch.minimum(
-            torch.minimum(self.domain_xy - pe[..., 0].abs(), self.domain_xy - pe[..., 1].abs()),
-            self.domain_z - pe[..., 2].abs(),
+            torch.minimum(self.domain_xy - pe[0].abs(), self.domain_xy - pe[1].abs()),
+            self.domain_z - pe[2].abs(),
         )
         return torch.minimum(torch.minimum(l1, l2), torch.minimum(lb, l_dom))
