@@ -115,7 +115,7 @@ class Problem:
 
     def check_finite(self, t: torch.Tensor, what: str) -> None:
         """Raise ``ValueError`` naming ``what`` and the offending entries if ``t`` is not finite."""
-        if bool(torch.isfinite(t).all()):
+        if bool(torch.isfinite(t.sum())):  # fast path: one reduction; an overflowing sum falls through
             return
         bad = ~torch.isfinite(t)
         if bad.any():

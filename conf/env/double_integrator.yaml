@@ -1,0 +1,4 @@
+# Double integrator (paper Sec. V-A). Constants: shared/spec/PROBLEMS.md section 1.
+name: double_integrator
+# any constant of envs.DoubleIntegrator, e.g. {d_max: 1.0, dt: 0.05}
+overrides: {}

@@ -1,0 +1,36 @@
+"""Hydra entry point: ``python -m ras_torchrl [stage=H|V|RA|all|eval] [env=...] [algo=...]``.
+
+The run directory is Hydra's output directory (``hydra.run.dir=...`` to choose it).
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+import envs
+
+log = logging.getLogger("ras_torchrl")
+
+
+@hydra.main(config_path="../conf", config_name="config", version_base="1.3")
+def main(cfg: DictConfig) -> dict:
+    run_dir = Path(HydraConfig.get().runtime.output_dir)
+    problem = envs.get_problem(cfg.env.name, **OmegaConf.to_container(cfg.env.overrides, resolve=True))
+    OmegaConf.save(cfg, run_dir / "config.yaml", resolve=True)
+    if cfg.algo.name == "tabular":
+        from ras_torchrl.tabular.run import run
+
+        metrics = run(problem, cfg.algo, run_dir)
+    else:
+        raise ValueError(f"unknown algo {cfg.algo.name!r}; valid: tabular")
+    log.info("run directory: %s", run_dir)
+    return metrics
+
+
+if __name__ == "__main__":
+    main()

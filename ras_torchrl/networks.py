@@ -1,0 +1,153 @@
+"""Actors and critics of the max-min game as TensorDict modules (keys of TorchRL's PettingZoo layout).
+
+- control actor ``pi_u``: ``("control", "observation") -> ("control", "action")``
+- disturbance actor ``pi_d``: ``("disturbance", "observation") -> ("disturbance", "action")``
+- critic, ``critic="q"``: ``Q(x, u, d) -> "state_action_value"``;
+  ``critic="value"``: ``V(x) -> "state_value"`` (paper Algorithm 1, targets through ``f``).
+
+Every network sees the state through :class:`StateFeatures`: coordinates scaled by the
+problem's sampling box to about [-1, 1], angles as (cos, sin).
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict.nn import TensorDictModule
+from torch import nn
+
+from envs import Problem
+
+ACTIVATIONS = {"relu": nn.ReLU, "silu": nn.SiLU, "tanh": nn.Tanh, "leaky_relu": nn.LeakyReLU, "elu": nn.ELU}
+CRITICS = ("q", "value")
+CONTROL_OBS, CONTROL_ACTION = ("control", "observation"), ("control", "action")
+DISTURBANCE_OBS, DISTURBANCE_ACTION = ("disturbance", "observation"), ("disturbance", "action")
+
+
+class StateFeatures(nn.Module):
+    """``x -> [(x - mid) / half_width (non-angle dims), cos(angle), sin(angle)]``."""
+
+    def __init__(self, problem: Problem):
+        super().__init__()
+        low, high = problem.sample_low, problem.sample_high
+        angles = list(problem.angle_dims)
+        linear = [i for i in range(problem.state_dim) if i not in angles]
+        self.register_buffer("linear", torch.tensor(linear, dtype=torch.long), persistent=False)
+        self.register_buffer("angles", torch.tensor(angles, dtype=torch.long), persistent=False)
+        self.register_buffer("mid", ((high + low) / 2)[linear], persistent=False)
+        self.register_buffer("half_width", ((high - low) / 2)[linear], persistent=False)
+        self.out_features = len(linear) + 2 * len(angles)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        z = (x.index_select(-1, self.linear) - self.mid) / self.half_width
+        if self.angles.numel() == 0:
+            return z
+        a = x.index_select(-1, self.angles)
+        return torch.cat((z, torch.cos(a), torch.sin(a)), dim=-1)
+
+
+class BoxScale(nn.Module):
+    """Affine map between a box ``[low, high]`` and ``[-1, 1]``."""
+
+    def __init__(self, low: torch.Tensor, high: torch.Tensor):
+        super().__init__()
+        self.register_buffer("mid", (high + low) / 2, persistent=False)
+        self.register_buffer("half_width", (high - low) / 2, persistent=False)
+
+    def to_unit(self, a: torch.Tensor) -> torch.Tensor:
+        return (a - self.mid) / self.half_width
+
+    def from_unit(self, z: torch.Tensor) -> torch.Tensor:
+        return self.mid + self.half_width * z
+
+
+def mlp(in_features: int, out_features: int, hidden: list[int], activation: str) -> nn.Sequential:
+    if activation not in ACTIVATIONS:
+        raise ValueError(f"unknown activation {activation!r}; valid: {', '.join(ACTIVATIONS)}")
+    layers: list[nn.Module] = []
+    for width in hidden:
+        layers += [nn.Linear(in_features, int(width)), ACTIVATIONS[activation]()]
+        in_features = int(width)
+    layers.append(nn.Linear(in_features, out_features))
+    return nn.Sequential(*layers)
+
+
+class Actor(nn.Module):
+    """Deterministic policy ``x -> a`` in the action box (tanh squashing)."""
+
+    def __init__(self, problem: Problem, low, high, hidden: list[int], activation: str):
+        super().__init__()
+        self.features = StateFeatures(problem)
+        self.scale = BoxScale(low, high)
+        self.net = mlp(self.features.out_features, low.numel(), hidden, activation)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.scale.from_unit(torch.tanh(self.net(self.features(x))))
+
+
+class QCritic(nn.Module):
+    """``Q(x, u, d)`` of the game, actions scaled to [-1, 1]."""
+
+    def __init__(self, problem: Problem, hidden: list[int], activation: str):
+        super().__init__()
+        self.features = StateFeatures(problem)
+        self.u_scale = BoxScale(problem.control_low, problem.control_high)
+        self.d_scale = BoxScale(problem.disturbance_low, problem.disturbance_high)
+        n_in = self.features.out_features + problem.control_dim + problem.disturbance_dim
+        self.net = mlp(n_in, 1, hidden, activation)
+
+    def forward(self, x, u, d):
+        z = torch.cat((self.features(x), self.u_scale.to_unit(u), self.d_scale.to_unit(d)), dim=-1)
+        return self.net(z)
+
+
+class ValueCritic(nn.Module):
+    """State value ``V(x)`` (the paper's Algorithm 1)."""
+
+    def __init__(self, problem: Problem, hidden: list[int], activation: str):
+        super().__init__()
+        self.features = StateFeatures(problem)
+        self.net = mlp(self.features.out_features, 1, hidden, activation)
+
+    def forward(self, x):
+        return self.net(self.features(x))
+
+
+def make_control_actor(problem: Problem, hidden: list[int], activation: str) -> TensorDictModule:
+    net = Actor(problem, problem.control_low, problem.control_high, hidden, activation)
+    return TensorDictModule(net, in_keys=[CONTROL_OBS], out_keys=[CONTROL_ACTION])
+
+
+def make_disturbance_actor(problem: Problem, hidden: list[int], activation: str) -> TensorDictModule:
+    net = Actor(problem, problem.disturbance_low, problem.disturbance_high, hidden, activation)
+    return TensorDictModule(net, in_keys=[DISTURBANCE_OBS], out_keys=[DISTURBANCE_ACTION])
+
+
+def make_critic(problem: Problem, critic: str, hidden: list[int], activation: str) -> TensorDictModule:
+    if critic == "q":
+        return TensorDictModule(
+            QCritic(problem, hidden, activation),
+            in_keys=[CONTROL_OBS, CONTROL_ACTION, DISTURBANCE_ACTION],
+            out_keys=["state_action_value"],
+        )
+    if critic == "value":
+        return TensorDictModule(
+            ValueCritic(problem, hidden, activation), in_keys=[CONTROL_OBS], out_keys=["state_value"]
+        )
+    raise ValueError(f"unknown critic {critic!r}; valid: {', '.join(CRITICS)}")
+
+
+class StageValue(nn.Module):
+    """The learned value of a stage at states ``x [..., n] -> [..., 1]``.
+
+    ``critic="value"``: ``V(x)``; ``critic="q"``: ``Q(x, pi_u(x), pi_d(x))``.
+    """
+
+    def __init__(self, critic_type: str, critic: nn.Module, control: nn.Module, disturbance: nn.Module):
+        super().__init__()
+        self.critic_type = critic_type
+        self.critic, self.control, self.disturbance = critic, control, disturbance
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.critic_type == "value":
+            return self.critic(x)
+        return self.critic(x, self.control(x), self.disturbance(x))
