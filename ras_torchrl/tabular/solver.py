@@ -1,0 +1,136 @@
+"""Value iteration on a grid for H, H_g, V and V_RA (PROBLEMS.md, paper Sec. IV).
+
+Membership threshold (one, used everywhere): ``AS = {H_margin > 0}``, the margin form of stage
+H (see ``bellman``), which is ``{H >= 0}`` up to the nodes where ``H_margin`` is exactly 0 (the
+kernel's boundary, e.g. ``|x1| = 1`` where ``g = 0``). No ``eps > 0`` is used: outside AS, ``H``
+is ``gamma**t`` times the margin at the forced exit and can be arbitrarily close to 0, so any
+``H >= -eps`` would admit states that do leave. ``H_g = g`` on AS and ``H`` elsewhere, so
+``H_g > 0 <=> AS``. ``RAS = {V > 0}``, ``RA = {V_RA > 0}``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import torch
+from tqdm.auto import tqdm
+
+from .actions import action_set
+from .bellman import GridGame, TargetRule, backup, make_game
+from .grid import Grid, make_grid
+
+
+@dataclasses.dataclass(frozen=True)
+class Convergence:
+    iterations: int
+    residual: float  # max |W_k - W_{k-1}| at the last iteration
+    converged: bool
+    seconds: float
+
+
+def value_iteration(game: GridGame, rule: TargetRule, tolerance: float, max_iterations: int,
+                    progress: bool = False) -> tuple[torch.Tensor, Convergence]:
+    """Iterate ``rule``'s backup from its start until ``max |W_k - W_{k-1}| <= tolerance``."""
+    if tolerance <= 0 or max_iterations < 1:
+        raise ValueError(f"need tolerance > 0 and max_iterations >= 1, got {tolerance}, {max_iterations}")
+    start = time.perf_counter()
+    cap_next = game.successor_cap(rule.cap_fn)
+    values = rule.initial()
+    residual = float("inf")
+    bar = tqdm(range(1, max_iterations + 1), desc=f"value iteration {rule.name}", disable=not progress,
+               leave=False)
+    for k in bar:
+        new = backup(game, rule, values, cap_next)
+        residual = float((new - values).abs().max())
+        values = new
+        if k % 10 == 0:
+            bar.set_postfix(residual=f"{residual:.1e}")
+        if residual <= tolerance:
+            break
+    bar.close()
+    return values, Convergence(k, residual, residual <= tolerance, time.perf_counter() - start)
+
+
+@dataclasses.dataclass(frozen=True)
+class TabularSolution:
+    """Value grids, sets and solver statistics of one problem; policies live in ``policies``."""
+
+    problem: object
+    grid: Grid
+    controls: torch.Tensor  # (num_u, control_dim)
+    disturbances: torch.Tensor  # (num_d, disturbance_dim)
+    gamma: float
+    H_margin: torch.Tensor
+    H: torch.Tensor
+    H_g: torch.Tensor
+    V: torch.Tensor
+    V_RA: torch.Tensor | None
+    convergence: dict[str, Convergence]
+    setup_seconds: float
+
+    @property
+    def kernel(self) -> torch.Tensor:
+        """AS = {H_margin > 0} at the nodes (the robust viability kernel in T and C)."""
+        return self.H_margin > 0
+
+    @property
+    def ras_set(self) -> torch.Tensor:
+        return self.V > 0
+
+    @property
+    def ra_set(self) -> torch.Tensor:
+        if self.V_RA is None:
+            raise ValueError("this solution was computed without the RA baseline (with_ra=False)")
+        return self.V_RA > 0
+
+    @property
+    def solve_seconds(self) -> float:
+        return self.setup_seconds + sum(c.seconds for c in self.convergence.values())
+
+    def volumes(self) -> dict[str, float]:
+        nodes = self.grid.points()
+        g = self.problem.target_margin(nodes)
+        out = {"as_volume": self.grid.volume(self.kernel), "ras_volume": self.grid.volume(self.ras_set),
+               "target_volume": self.grid.volume(g > 0),
+               "safe_volume": self.grid.volume(self.problem.safety_margin(nodes) > 0)}
+        if self.V_RA is not None:
+            out["ra_volume"] = self.grid.volume(self.ra_set)
+        return out
+
+
+def solve(problem, resolution=401, control_points=13, disturbance_points=5, gamma: float = 0.95,
+          tolerance: float = 1e-5, max_iterations: int = 2000, with_ra: bool = True, device="cpu",
+          dtype=torch.float32, progress: bool = False) -> TabularSolution:
+    """Solve stage H, then H_g, stage V and (``with_ra``) the RA baseline on a grid.
+
+    ``control_points`` / ``disturbance_points``: values per action dimension, box corners included.
+    """
+    if not 0 < gamma < 1:
+        raise ValueError(f"gamma must be in (0, 1), got {gamma}")
+    start = time.perf_counter()
+    grid = make_grid(problem, resolution, dtype=dtype, device=device)
+    controls = action_set(problem, "control", control_points, dtype, device)
+    disturbances = action_set(problem, "disturbance", disturbance_points, dtype, device)
+    game = make_game(problem, grid, controls, disturbances)
+    nodes = grid.points()
+    g, l = problem.target_margin(nodes), problem.safety_margin(nodes)
+    setup = time.perf_counter() - start
+
+    def rule(name, cap, cap_fn, floor, margin_form=False):
+        return TargetRule(name, cap, cap_fn, floor, gamma, discount_positive=not margin_form,
+                          start_from_above=margin_form)
+
+    conv = {}
+    h_margin, conv["H"] = value_iteration(game, rule("H", torch.minimum(g, l), problem.gbar, None, True),
+                                          tolerance, max_iterations, progress)
+    H = torch.clamp(h_margin, max=0)
+    H_g = torch.where(h_margin > 0, g, H)
+    V, conv["V"] = value_iteration(game, rule("V", l, problem.safety_margin, H_g), tolerance,
+                                   max_iterations, progress)
+    V_RA = None
+    if with_ra:
+        V_RA, conv["RA"] = value_iteration(game, rule("RA", l, problem.safety_margin, g), tolerance,
+                                           max_iterations, progress)
+    return TabularSolution(problem, grid, controls, disturbances, gamma, h_margin, H, H_g, V, V_RA, conv,
+                           setup)
