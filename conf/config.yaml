@@ -1,16 +1,43 @@
-# ras_torchrl: composed by Hydra. Groups: env/ (problem), algo/ (solver).
-# Canonical calls:
-#   python -m ras_torchrl env=double_integrator algo=tabular
+# ras_torchrl, composed by Hydra. Groups: env/ (problem), algo/ (ddpg | tabular), logger/, experiment/.
+#   python -m ras_torchrl stage=all env=double_integrator       # H, V, RA, then the paper's evaluation
+#   python -m ras_torchrl stage=H env=harvester
+#   python -m ras_torchrl stage=V env=harvester h_checkpoint=<stage-H run dir or .pt file>
+#   python -m ras_torchrl env=double_integrator algo=tabular    # exact grid solution and CLBF baseline
+#   python -m ras_torchrl -m env=double_integrator seed=0,1,2   # a sweep, one run dir each
 defaults:
   - env: double_integrator
-  - algo: tabular
+  - algo: ddpg
+  - logger: csv
+  - experiment: null
   - _self_
 
+# which stages to run (algo=ddpg): H | V | RA | all (H, V, RA, eval) | eval
+stage: all
 seed: 0
+device: cpu  # or cuda
+# continue an interrupted run: point hydra.run.dir at its run directory and set resume=true
+resume: false
+# where finished stages come from when this run does not train them (checkpoint file or run dir);
+# null: this run directory
+h_checkpoint: null
+v_checkpoint: null
+ra_checkpoint: null
+
+eval:
+  # Claims 2 and 3 (PROBLEMS.md): starts inside / outside the learned RAS set, horizon
+  n_inside: 1000
+  n_outside: 1000
+  steps: 500
+  # set quality during training (picks the best checkpoint): rollouts when there is no grid
+  train_states: 1000
+  train_steps: 200
+  # 2-D problems: compare with the tabular sets (IoU) on this grid
+  grid_reference: true
+  grid_resolution: 401
 
 hydra:
   run:
-    dir: outputs/${env.name}/${algo.name}/${now:%Y-%m-%d_%H-%M-%S}
+    dir: outputs/${env.name}/${stage}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
     dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}_${hydra.job.override_dirname}

@@ -26,8 +26,12 @@ def main(cfg: DictConfig) -> dict:
         from ras_torchrl.tabular.run import run
 
         metrics = run(problem, cfg.algo, run_dir)
+    elif cfg.algo.name == "ddpg":
+        from ras_torchrl.pipeline import Pipeline
+
+        metrics = Pipeline(cfg, problem, run_dir).run()
     else:
-        raise ValueError(f"unknown algo {cfg.algo.name!r}; valid: tabular")
+        raise ValueError(f"unknown algo {cfg.algo.name!r}; valid: ddpg, tabular")
     log.info("run directory: %s", run_dir)
     return metrics
 

@@ -84,6 +84,14 @@ class Actor(nn.Module):
         return self.scale.from_unit(torch.tanh(self.net(self.features(x))))
 
 
+def zero_output(net: nn.Sequential) -> nn.Sequential:
+    """Zero the last layer: the critic starts at W = 0 everywhere, an upper bound of H (H <= 0), so
+    the learned kernel shrinks onto AS from above instead of growing from an arbitrary offset."""
+    nn.init.zeros_(net[-1].weight)
+    nn.init.zeros_(net[-1].bias)
+    return net
+
+
 class QCritic(nn.Module):
     """``Q(x, u, d)`` of the game, actions scaled to [-1, 1]."""
 
@@ -93,7 +101,7 @@ class QCritic(nn.Module):
         self.u_scale = BoxScale(problem.control_low, problem.control_high)
         self.d_scale = BoxScale(problem.disturbance_low, problem.disturbance_high)
         n_in = self.features.out_features + problem.control_dim + problem.disturbance_dim
-        self.net = mlp(n_in, 1, hidden, activation)
+        self.net = zero_output(mlp(n_in, 1, hidden, activation))
 
     def forward(self, x, u, d):
         z = torch.cat((self.features(x), self.u_scale.to_unit(u), self.d_scale.to_unit(d)), dim=-1)
@@ -106,7 +114,7 @@ class ValueCritic(nn.Module):
     def __init__(self, problem: Problem, hidden: list[int], activation: str):
         super().__init__()
         self.features = StateFeatures(problem)
-        self.net = mlp(self.features.out_features, 1, hidden, activation)
+        self.net = zero_output(mlp(self.features.out_features, 1, hidden, activation))
 
     def forward(self, x):
         return self.net(self.features(x))
@@ -151,3 +159,43 @@ class StageValue(nn.Module):
         if self.critic_type == "value":
             return self.critic(x)
         return self.critic(x, self.control(x), self.disturbance(x))
+
+
+class StageNetworks(nn.Module):
+    """The three networks of one stage, built from a plain config dict (stored in checkpoints).
+
+    ``config``: ``critic`` (``"q"`` | ``"value"``), ``actor_hidden``, ``critic_hidden``, ``activation``.
+    """
+
+    def __init__(self, problem: Problem, config: dict):
+        super().__init__()
+        self.config = {
+            "critic": str(config["critic"]),
+            "actor_hidden": [int(w) for w in config["actor_hidden"]],
+            "critic_hidden": [int(w) for w in config["critic_hidden"]],
+            "activation": str(config["activation"]),
+        }
+        c = self.config
+        self.control = make_control_actor(problem, c["actor_hidden"], c["activation"])
+        self.disturbance = make_disturbance_actor(problem, c["actor_hidden"], c["activation"])
+        self.critic = make_critic(problem, c["critic"], c["critic_hidden"], c["activation"])
+
+    @property
+    def critic_type(self) -> str:
+        return self.config["critic"]
+
+    def control_policy(self, x: torch.Tensor) -> torch.Tensor:
+        return self.control.module(x)
+
+    def disturbance_policy(self, x: torch.Tensor) -> torch.Tensor:
+        return self.disturbance.module(x)
+
+    def value(self) -> StageValue:
+        """``x -> W(x)``: the stage's learned value function (H, V or V_RA)."""
+        return StageValue(self.critic_type, self.critic.module, self.control.module, self.disturbance.module)
+
+    @classmethod
+    def from_checkpoint(cls, problem: Problem, ckpt: dict) -> StageNetworks:
+        nets = cls(problem, ckpt["network_config"])
+        nets.load_state_dict(ckpt["networks"])
+        return nets.eval().requires_grad_(False)

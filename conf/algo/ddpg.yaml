@@ -1,0 +1,50 @@
+# Two-step max-min DDPG (paper Algorithm 1). CPU default: small networks, value critic.
+name: ddpg
+# "value": state-value critic with targets through the known dynamics f (Algorithm 1 as printed);
+# "q": Q(x, u, d) from stored transitions (the authors' code)
+critic: value
+gamma: 0.95
+tau: 0.005
+# a learned H is 0 on the kernel only up to its error: x is in AS iff H(x) >= -hg_threshold
+# (used for H_g in stage V and for the switch of pi_RAS alike)
+hg_threshold: 0.01
+network:
+  actor_hidden: [128, 128]
+  critic_hidden: [256, 256, 256]
+  activation: silu
+optim:
+  critic_lr: 1.0e-3
+  actor_lr: 3.0e-4
+  actor_update_interval: 2   # actor step every N critic steps
+  max_grad_norm: 10.0        # null disables clipping
+collector:
+  num_envs: 256
+  frames_per_batch: 4096     # env steps per collector batch
+  updates_per_batch: 8       # gradient steps per collector batch
+  init_random_frames: 16384  # random-action warm-up (uniform over both boxes)
+  sigma: 0.1                 # exploration noise, fraction of each box's half-width
+replay_buffer:
+  size: 500000
+# per stage: gradient updates, batch size, episode length (paper: H trains best on episodes twice
+# as long as V's), and the fraction of resets drawn inside the target set T
+stages:
+  H:
+    updates: 6000
+    batch_size: 1024
+    episode_steps: 100
+    target_fraction: 0.5
+  V:
+    updates: 6000
+    batch_size: 1024
+    episode_steps: 50
+    target_fraction: 0.1
+  RA:
+    updates: 6000
+    batch_size: 1024
+    episode_steps: 50
+    target_fraction: 0.1
+train:
+  log_interval: 100
+  eval_interval: 1000
+  checkpoint_interval: 500
+  progress_bar: true

@@ -1,0 +1,34 @@
+# @package _global_
+# The paper's harvester hyperparameters (Table I) with the authors' training settings
+# (shared/reference/ANCHORS.md): Q critic, actor 512x3, critic 512x4 LeakyReLU, batch 512 (H) /
+# 256 (V), 100 epochs x 40,000 env steps, 16 envs, 2 gradient steps per 16 env steps, replay
+# 40,000, episodes 500 (H) / 100 (V) steps, actor lr 1e-4, critic lr 1e-3.
+# About 500,000 updates per stage: ~14 h per stage on a 2-core CPU; meant for a GPU (device=cuda).
+defaults:
+  - override /env: harvester
+algo:
+  critic: q
+  network:
+    actor_hidden: [512, 512, 512]
+    critic_hidden: [512, 512, 512, 512]
+    activation: leaky_relu
+  optim:
+    critic_lr: 1.0e-3
+    actor_lr: 1.0e-4
+    actor_update_interval: 1
+    max_grad_norm: null
+  collector:
+    num_envs: 16
+    frames_per_batch: 16
+    updates_per_batch: 2
+    init_random_frames: 10000
+    sigma: 0.1
+  replay_buffer:
+    size: 40000
+  stages:
+    H: {updates: 500000, batch_size: 512, episode_steps: 500, target_fraction: 0.0}
+    V: {updates: 500000, batch_size: 256, episode_steps: 100, target_fraction: 0.0}
+    RA: {updates: 500000, batch_size: 256, episode_steps: 100, target_fraction: 0.0}
+  train:
+    eval_interval: 10000
+    checkpoint_interval: 5000

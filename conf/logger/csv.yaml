@@ -1,0 +1,2 @@
+# CSV scalars under <run dir>/logs/
+name: csv

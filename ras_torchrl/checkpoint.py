@@ -1,0 +1,71 @@
+"""Checkpoints: plain state dicts and data (loadable with ``torch.load(weights_only=True)``),
+written atomically (temporary file + ``os.replace``), with clear errors on load."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import torch
+
+FORMAT_VERSION = 1
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint is missing, unreadable, or does not match what the caller needs."""
+
+
+def save_checkpoint(path: Path, payload: dict) -> None:
+    """Write ``payload`` to ``path`` atomically: a crash leaves the previous file intact."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save({"format_version": FORMAT_VERSION, **payload}, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def load_checkpoint(path: Path, problem_name: str | None = None, stage: str | None = None) -> dict:
+    """Load a checkpoint, checking that it is for ``problem_name`` and ``stage`` when given."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint not found: {path}")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises several types for corrupt files
+        raise CheckpointError(f"cannot read checkpoint {path}: {exc}") from exc
+    if not isinstance(ckpt, dict) or ckpt.get("format_version") != FORMAT_VERSION:
+        raise CheckpointError(f"{path} is not a ras_torchrl checkpoint (format {FORMAT_VERSION})")
+    found = ckpt["problem"]["name"]
+    if problem_name is not None and found != problem_name:
+        raise CheckpointError(f"{path} is a checkpoint of problem {found!r}, not {problem_name!r}")
+    if stage is not None and ckpt["stage"] != stage:
+        raise CheckpointError(f"{path} is a stage-{ckpt['stage']} checkpoint, expected stage {stage}")
+    return ckpt
+
+
+def stage_checkpoint_path(run_dir: Path, stage: str, which: str = "last") -> Path:
+    return Path(run_dir) / "checkpoints" / f"{stage}_{which}.pt"
+
+
+def resolve_stage_checkpoint(path_or_run_dir: str | Path, stage: str) -> Path:
+    """A checkpoint file, or a run directory whose best (else last) stage checkpoint is used."""
+    p = Path(path_or_run_dir).expanduser()
+    if p.is_dir():
+        for which in ("best", "last"):
+            candidate = stage_checkpoint_path(p, stage, which)
+            if candidate.is_file():
+                return candidate
+        raise CheckpointError(
+            f"no stage-{stage} checkpoint in run directory {p} (looked in {p / 'checkpoints'})"
+        )
+    if not p.is_file():
+        raise CheckpointError(f"stage-{stage} checkpoint not found: {p}")
+    return p

@@ -1,0 +1,110 @@
+"""Data side of a stage: batched env, exploring policy, TorchRL collector and replay buffer."""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.modules import AdditiveGaussianModule
+
+from envs import Problem
+from envs.torchrl_env import RASTorchRLEnv
+
+#: what the loss reads from a transition; everything else the collector returns is dropped
+TRANSITION_KEYS = (
+    ("control", "observation"),
+    ("control", "action"),
+    ("disturbance", "action"),
+    ("control", "info", "target_margin"),
+    ("control", "info", "safety_margin"),
+    ("next", "control", "observation"),
+)
+
+
+class TargetMixSampler:
+    """Reset distribution: a fraction of starts drawn uniformly inside the target T
+    (by rejection from the sampling box), the rest uniformly over the box.
+
+    Stage H learns a set inside T, so it needs data there; the box is what every stage covers.
+    """
+
+    def __init__(self, target_fraction: float):
+        if not 0.0 <= target_fraction <= 1.0:
+            raise ValueError(f"target_fraction must be in [0, 1], got {target_fraction}")
+        self.target_fraction = float(target_fraction)
+
+    def __call__(self, problem: Problem, n: int, generator: torch.Generator) -> torch.Tensor:
+        x = problem.sample(n, generator=generator, device=generator.device)
+        n_target = int(round(self.target_fraction * n))
+        if n_target:
+            x[:n_target] = sample_in_target(problem, n_target, generator)
+        return x
+
+
+def sample_in_target(problem: Problem, n: int, generator: torch.Generator, max_rounds: int = 100):
+    """``n`` states uniform in ``T ∩ box`` by batched rejection sampling."""
+    found, count = [], 0
+    for _ in range(max_rounds):
+        x = problem.sample(max(4 * n, 1024), generator=generator, device=generator.device)
+        x = x[problem.target_margin(x) > 0]
+        found.append(x)
+        count += len(x)
+        if count >= n:
+            return torch.cat(found)[:n]
+    raise RuntimeError(f"{problem.name}: could not sample {n} states inside the target set")
+
+
+def make_env(problem: Problem, num_envs: int, max_steps: int, target_fraction: float, device, seed: int):
+    return RASTorchRLEnv(
+        problem,
+        num_envs=num_envs,
+        device=device,
+        max_steps=max_steps,
+        reset_sampler=TargetMixSampler(target_fraction),
+        seed=seed,
+    )
+
+
+def make_exploration_policy(
+    env: RASTorchRLEnv, control_actor: TensorDictModule, disturbance_actor: TensorDictModule, sigma: float
+) -> TensorDictSequential:
+    """Both actors, each followed by Gaussian noise of std ``sigma`` times its box half-width,
+    projected back into the box (the authors' sigma 0.1 on normalized actions)."""
+    modules = []
+    for group, actor in (("control", control_actor), ("disturbance", disturbance_actor)):
+        spec = env.full_action_spec[group, "action"]
+        half_width = (spec.space.high - spec.space.low)[(0,) * (spec.ndim - 1)] / 2
+        noise = AdditiveGaussianModule(
+            spec=spec,
+            sigma_init=float(sigma),
+            sigma_end=float(sigma),
+            std=half_width.tolist(),
+            action_key=(group, "action"),
+            device=env.device,
+        )
+        modules += [actor, noise]
+    return TensorDictSequential(*modules)
+
+
+def make_collector(env, policy, frames_per_batch: int, init_random_frames: int, device) -> Collector:
+    return Collector(
+        env,
+        policy,
+        frames_per_batch=frames_per_batch,
+        total_frames=-1,
+        init_random_frames=init_random_frames,
+        device=device,
+    )
+
+
+def make_replay_buffer(size: int, batch_size: int, device) -> TensorDictReplayBuffer:
+    return TensorDictReplayBuffer(
+        storage=LazyTensorStorage(int(size), device=device), batch_size=int(batch_size)
+    )
+
+
+def transitions(data: TensorDictBase) -> TensorDictBase:
+    """Flatten a collector batch ``[num_envs, T]`` into transitions holding ``TRANSITION_KEYS``."""
+    return data.select(*TRANSITION_KEYS).reshape(-1)

@@ -1,0 +1,200 @@
+"""Set quality and the paper's claims for learned stages (paper Sec. V-C, PROBLEMS.md protocols).
+
+- :class:`SetEvaluator`: per-stage score used while training (and to pick the best checkpoint):
+  IoU with the tabular sets on 2-D problems, otherwise the balanced accuracy of the predicted
+  set against batched rollouts.
+- :func:`evaluate_claims`: Claim 2 (set accuracy of ``{V > 0}``) and Claim 3 (RAS success of
+  ``pi_RAS`` vs the RA policy), under the learned disturbance and under random bang-bang ones.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+
+import torch
+
+from envs import Problem
+
+from .data import sample_in_target
+from .networks import StageNetworks
+from .policy import SwitchingPolicy
+from .targets import transform_hg
+
+log = logging.getLogger(__name__)
+Policy = Callable[[torch.Tensor], torch.Tensor]
+
+
+# ----------------------------------------------------------------- rollouts
+def rollout_margins(problem: Problem, x0: torch.Tensor, control: Policy, disturbance: Policy, steps: int):
+    """Batched closed-loop rollout; returns ``(g, l)`` of every visited state, each ``[steps + 1, B]``."""
+    x = x0
+    gs, ls = [problem.target_margin(x)], [problem.safety_margin(x)]
+    for _ in range(steps):
+        x = problem.step(x, control(x), disturbance(x))
+        gs.append(problem.target_margin(x))
+        ls.append(problem.safety_margin(x))
+    return torch.stack(gs), torch.stack(ls)
+
+
+def ras_task(g: torch.Tensor, l: torch.Tensor) -> torch.Tensor:
+    """RAS task (PROBLEMS.md): never ``l <= 0``; after its first entry into T, ``g > 0`` to the end."""
+    inside = g > 0
+    entered = inside.cummax(0).values
+    return (l > 0).all(0) & inside[-1] & (inside | ~entered).all(0)
+
+
+def reach_avoid_task(g: torch.Tensor, l: torch.Tensor) -> torch.Tensor:
+    """RA task: reach T at some step with ``l > 0`` at every step up to and including it."""
+    unsafe_before = (l <= 0).cummax(0).values
+    return ((g > 0) & ~unsafe_before).any(0)
+
+
+def stay_task(g: torch.Tensor, l: torch.Tensor) -> torch.Tensor:
+    """Stage-H task: in ``T ∩ C`` at every step."""
+    return ((g > 0) & (l > 0)).all(0)
+
+
+def bang_bang(problem: Problem, generator: torch.Generator) -> Policy:
+    """A random vertex of the disturbance box at every step and state."""
+    low, high = problem.disturbance_low, problem.disturbance_high
+
+    def policy(x: torch.Tensor) -> torch.Tensor:
+        shape = (*x.shape[:-1], problem.disturbance_dim)
+        pick = torch.rand(shape, generator=generator, device=x.device) < 0.5
+        return torch.where(pick, high.to(x), low.to(x))
+
+    return policy
+
+
+def sample_where(problem: Problem, predicate, n: int, generator: torch.Generator, max_draws: int = 1_000_000):
+    """Up to ``n`` states uniform over ``{predicate(x)} ∩ box`` (batched rejection sampling);
+    fewer if the set is too small to find ``n`` in ``max_draws`` draws."""
+    found, count, drawn = [], 0, 0
+    while count < n and drawn < max_draws:
+        x = problem.sample(max(4 * n, 4096), generator=generator)
+        drawn += len(x)
+        x = x[predicate(x)]
+        found.append(x)
+        count += len(x)
+    return torch.cat(found)[:n]
+
+
+def balanced_accuracy(pred: torch.Tensor, outcome: torch.Tensor) -> float:
+    """Mean of the recalls of both outcome classes (a class absent from the sample counts 1)."""
+    recalls = []
+    for cls in (True, False):
+        m = outcome == cls
+        recalls.append(float((pred[m] == cls).float().mean()) if m.any() else 1.0)
+    return sum(recalls) / 2
+
+
+# ----------------------------------------------------------------- per-stage set quality
+class SetEvaluator:
+    """Score of a stage's learned set while training.
+
+    Args:
+        problem: the game.
+        stage: ``"H"``, ``"V"`` or ``"RA"``.
+        hg_threshold: kernel threshold of ``H_g`` (stages H and V).
+        reference: a tabular solution (2-D problems): the score is the IoU with its set.
+        h_nets: stage V: the stage-H networks (for ``pi_RAS``).
+        n_states, steps: rollout sample size and horizon when there is no reference.
+    """
+
+    def __init__(
+        self,
+        problem: Problem,
+        stage: str,
+        hg_threshold: float,
+        reference=None,
+        h_nets: StageNetworks | None = None,
+        n_states: int = 1000,
+        steps: int = 200,
+        seed: int = 0,
+    ):
+        self.problem, self.stage, self.hg_threshold = problem, stage, float(hg_threshold)
+        self.reference, self.h_nets = reference, h_nets
+        self.n_states, self.steps, self.seed = n_states, steps, seed
+
+    def predicted(self, nets: StageNetworks, x: torch.Tensor) -> torch.Tensor:
+        w = nets.value()(x).squeeze(-1)
+        if self.stage == "H":
+            return transform_hg(w, self.problem.target_margin(x), self.hg_threshold) > 0
+        return w > 0
+
+    def __call__(self, nets: StageNetworks) -> dict:
+        name = {"H": "as", "V": "ras", "RA": "ra"}[self.stage]
+        if self.reference is not None:
+            nodes = self.reference.grid.points()
+            pred = self.predicted(nets, nodes)
+            true = {"H": self.reference.kernel, "V": self.reference.ras_set, "RA": self.reference.ra_set}[
+                self.stage
+            ]
+            iou = float((pred & true).sum() / (pred | true).sum().clamp(min=1))
+            return {
+                "score": iou,
+                f"{name}_iou_vs_grid": iou,
+                f"{name}_volume": self.reference.grid.volume(pred),
+            }
+        gen = torch.Generator().manual_seed(self.seed)
+        p = self.problem
+        if self.stage == "H":
+            x0 = sample_in_target(p, self.n_states, gen)
+        else:
+            x0 = p.sample(self.n_states, generator=gen)
+        control = nets.control_policy
+        if self.stage == "V":
+            control = SwitchingPolicy(p, self.h_nets, nets, self.hg_threshold)
+        g, l = rollout_margins(p, x0, control, nets.disturbance_policy, self.steps)
+        task = {"H": stay_task, "V": ras_task, "RA": reach_avoid_task}[self.stage]
+        pred, outcome = self.predicted(nets, x0), task(g, l)
+        acc = balanced_accuracy(pred, outcome)
+        return {
+            "score": acc,
+            f"{name}_balanced_accuracy": acc,
+            f"{name}_predicted_fraction": float(pred.float().mean()),
+        }
+
+
+# ----------------------------------------------------------------- the paper's claims
+def evaluate_claims(
+    problem: Problem,
+    h_nets: StageNetworks,
+    v_nets: StageNetworks,
+    ra_nets: StageNetworks | None,
+    hg_threshold: float,
+    n_inside: int = 1000,
+    n_outside: int = 1000,
+    steps: int = 500,
+    seed: int = 0,
+) -> dict:
+    """Claim 2 (accuracy of ``{V > 0}``) and Claim 3 (success of ``pi_RAS`` vs RA), PROBLEMS.md.
+
+    The adversary is the learned stage-V disturbance policy (as the paper); the same figures
+    under random bang-bang disturbances are reported with the suffix ``_bang_bang``.
+    """
+    gen = torch.Generator().manual_seed(seed)
+    v = v_nets.value()
+    in_ras = lambda x: v(x).squeeze(-1) > 0  # noqa: E731
+    x_in = sample_where(problem, in_ras, n_inside, gen)
+    x_out = sample_where(problem, lambda x: ~in_ras(x), n_outside, gen)
+    n_in, n_out = len(x_in), len(x_out)
+    out: dict = {"eval_steps": steps, "eval_n_inside": n_in, "eval_n_outside": n_out}
+    if n_in < n_inside:
+        log.warning("the learned RAS set is (nearly) empty: %d of %d starts found inside it", n_in, n_inside)
+    rate = lambda ok: float(ok.float().mean()) if ok.numel() else None  # noqa: E731
+    pi_ras = SwitchingPolicy(problem, h_nets, v_nets, hg_threshold)
+    adversaries = {"": v_nets.disturbance_policy, "_bang_bang": bang_bang(problem, gen)}
+    for suffix, dist in adversaries.items():
+        g, l = rollout_margins(problem, torch.cat((x_in, x_out)), pi_ras, dist, steps)
+        success = ras_task(g, l)
+        pred = torch.arange(n_in + n_out) < n_in
+        out[f"ras_accuracy{suffix}"] = rate(success == pred)
+        out[f"ras_success_rate{suffix}"] = rate(success[:n_in])
+        out[f"ras_outside_failure_rate{suffix}"] = rate(~success[n_in:])
+        if ra_nets is not None:
+            g, l = rollout_margins(problem, x_in, ra_nets.control_policy, dist, steps)
+            out[f"ra_success_rate{suffix}"] = rate(ras_task(g, l))
+            out[f"ra_reach_rate{suffix}"] = rate(reach_avoid_task(g, l))
+    return out

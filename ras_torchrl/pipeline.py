@@ -1,0 +1,211 @@
+"""The two-stage pipeline composed by Hydra: ``stage=H|V|RA|all|eval`` in one run directory.
+
+``all`` runs H, then V (whose target is ``H_g`` of the best stage-H checkpoint), then the RA
+baseline, then the evaluation of Claims 2 and 3.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import torch
+from omegaconf import DictConfig
+
+from envs import Problem
+
+from .checkpoint import CheckpointError, load_checkpoint, resolve_stage_checkpoint
+from .evaluate import SetEvaluator, evaluate_claims
+from .logger import WANDB_MODES, make_logger
+from .networks import ACTIVATIONS, CRITICS, StageNetworks
+from .targets import transform_hg
+from .trainer import StageTrainer
+
+log = logging.getLogger(__name__)
+
+PLANS = {"H": ["H"], "V": ["V"], "RA": ["RA"], "all": ["H", "V", "RA", "eval"], "eval": ["eval"]}
+
+
+def write_json(path: Path, data: dict) -> None:
+    """Atomic JSON write."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    with os.fdopen(fd, "w") as f:
+        json.dump(data, f, indent=2, sort_keys=True)
+    os.replace(tmp, path)
+
+
+def load_stage(problem: Problem, where, stage: str, device) -> tuple[StageNetworks, dict]:
+    """The networks of a finished stage from a checkpoint file or run directory."""
+    ckpt = load_checkpoint(resolve_stage_checkpoint(where, stage), problem.name, stage)
+    return StageNetworks.from_checkpoint(problem, ckpt).to(device), ckpt
+
+
+def validate(cfg: DictConfig) -> None:
+    """Fail before any work on the config errors a user can make on the command line."""
+    if cfg.stage not in PLANS:
+        raise ValueError(f"unknown stage {cfg.stage!r}; valid: {', '.join(PLANS)}")
+    algo = cfg.algo
+    if algo.critic not in CRITICS:
+        raise ValueError(f"unknown critic {algo.critic!r}; valid: {', '.join(CRITICS)}")
+    if algo.network.activation not in ACTIVATIONS:
+        raise ValueError(f"unknown activation {algo.network.activation!r}; valid: {', '.join(ACTIVATIONS)}")
+    if not 0.0 < algo.gamma < 1.0:
+        raise ValueError(f"algo.gamma must be in (0, 1), got {algo.gamma}")
+    if not 0.0 < algo.tau <= 1.0:
+        raise ValueError(f"algo.tau must be in (0, 1], got {algo.tau}")
+    if algo.hg_threshold < 0:
+        raise ValueError(f"algo.hg_threshold must be >= 0, got {algo.hg_threshold}")
+    for key in ("num_envs", "frames_per_batch", "updates_per_batch"):
+        if algo.collector[key] < 1:
+            raise ValueError(f"algo.collector.{key} must be >= 1, got {algo.collector[key]}")
+    for stage in ("H", "V", "RA"):
+        s = algo.stages[stage]
+        if s.updates < 1 or s.episode_steps < 1 or not 0 <= s.target_fraction <= 1:
+            raise ValueError(
+                f"algo.stages.{stage}: need updates >= 1, episode_steps >= 1, target_fraction in [0, 1]"
+            )
+        if not 1 <= s.batch_size <= algo.replay_buffer.size:
+            raise ValueError(f"algo.stages.{stage}.batch_size must be in [1, replay_buffer.size]")
+    if cfg.logger.name == "wandb" and cfg.logger.mode not in WANDB_MODES:
+        raise ValueError(f"logger.mode must be one of {WANDB_MODES}, got {cfg.logger.mode!r}")
+    if str(cfg.device).startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError("device=cuda requested but CUDA is not available; use device=cpu")
+
+
+class Pipeline:
+    """Runs the configured stages of one run directory; see ``conf/config.yaml``."""
+
+    def __init__(self, cfg: DictConfig, problem: Problem, run_dir: Path):
+        validate(cfg)
+        self.cfg, self.problem, self.run_dir = cfg, problem, Path(run_dir)
+        self.device = torch.device(cfg.device)
+        self.metrics_path = self.run_dir / "metrics.json"
+        self.metrics = json.loads(self.metrics_path.read_text()) if self.metrics_path.is_file() else {}
+        self._reference = None
+
+    # ----------------------------------------------------------------- helpers
+    def reference(self):
+        """The tabular solution of a 2-D problem (ground truth for IoU), else ``None``."""
+        if self.problem.state_dim != 2 or not self.cfg.eval.grid_reference:
+            return None
+        if self._reference is None:
+            from .tabular.solver import solve
+
+            log.info("solving the tabular reference on a %d-point grid", self.cfg.eval.grid_resolution)
+            self._reference = solve(
+                self.problem, resolution=self.cfg.eval.grid_resolution, gamma=self.cfg.algo.gamma
+            )
+        return self._reference
+
+    def source(self, stage: str):
+        """Where a stage's checkpoint comes from: ``<stage>_checkpoint=...`` or this run directory."""
+        return self.cfg.get(f"{stage.lower()}_checkpoint") or self.run_dir
+
+    def _load(self, stage: str, needed_by: str):
+        try:
+            return load_stage(self.problem, self.source(stage), stage, self.device)
+        except CheckpointError as exc:
+            raise CheckpointError(
+                f"{needed_by} needs a trained stage {stage}: {exc}. "
+                f"Pass {stage.lower()}_checkpoint=<checkpoint file or run dir>, or run stage={stage} first."
+            ) from exc
+
+    def save_metrics(self, new: dict) -> None:
+        self.metrics.update(new)
+        write_json(self.metrics_path, self.metrics)
+
+    # ----------------------------------------------------------------- stages
+    def train_stage(self, stage: str, logger) -> None:
+        h_nets = h_value = None
+        if stage == "V":
+            h_nets, _ = self._load("H", "stage V")
+            h_value = h_nets.value()
+        algo = self.cfg.algo
+        evaluator = SetEvaluator(
+            self.problem,
+            stage,
+            algo.hg_threshold,
+            self.reference(),
+            h_nets,
+            n_states=self.cfg.eval.train_states,
+            steps=self.cfg.eval.train_steps,
+            seed=self.cfg.seed,
+        )
+        trainer = StageTrainer(
+            self.problem,
+            stage,
+            algo,
+            self.run_dir,
+            device=self.device,
+            seed=self.cfg.seed + {"H": 0, "V": 1, "RA": 2}[stage],
+            h_value=h_value,
+            evaluator=evaluator,
+            logger=logger,
+            resume=self.cfg.resume,
+        )
+        best = trainer.train()
+        self.save_metrics(
+            {
+                **{k: v for k, v in best.items() if k != "score"},
+                f"train_seconds_{stage}": trainer.train_seconds,
+                f"updates_{stage}": trainer.updates,
+                f"frames_{stage}": trainer.frames,
+            }
+        )
+
+    def evaluate(self) -> None:
+        h_nets, _ = self._load("H", "stage eval")
+        v_nets, v_ckpt = self._load("V", "stage eval")
+        try:
+            ra_nets, _ = self._load("RA", "stage eval")
+        except CheckpointError as exc:
+            log.warning("no RA baseline, Claim 3 figures skipped: %s", exc)
+            ra_nets = None
+        e = self.cfg.eval
+        with torch.no_grad():
+            claims = evaluate_claims(
+                self.problem,
+                h_nets,
+                v_nets,
+                ra_nets,
+                v_ckpt["hg_threshold"],
+                e.n_inside,
+                e.n_outside,
+                e.steps,
+                self.cfg.seed,
+            )
+            if self.reference() is not None:
+                self.write_grid_values(h_nets, v_nets, ra_nets, v_ckpt["hg_threshold"])
+        self.save_metrics(claims)
+        log.info("claims: %s", claims)
+
+    def write_grid_values(self, h_nets, v_nets, ra_nets, hg_threshold: float) -> None:
+        """``values.npz``: learned H, H_g, V (and V_RA) on the tabular solver's grid."""
+        ref = self.reference()
+        nodes = ref.grid.points().to(self.device)
+        shape = ref.H.shape
+        h = h_nets.value()(nodes).squeeze(-1)
+        arrays = {
+            "H": h,
+            "H_g": transform_hg(h, self.problem.target_margin(nodes), hg_threshold),
+            "V": v_nets.value()(nodes).squeeze(-1),
+        }
+        if ra_nets is not None:
+            arrays["V_RA"] = ra_nets.value()(nodes).squeeze(-1)
+        out = {k: v.reshape(shape).cpu().numpy() for k, v in arrays.items()}
+        for i, axis in enumerate(ref.grid.axes):
+            out[f"axis_{i}"] = axis.cpu().numpy()
+        np.savez(self.run_dir / "values.npz", **out)
+
+    def run(self) -> dict:
+        logger = make_logger(self.cfg.logger, self.run_dir, f"{self.problem.name}_{self.cfg.stage}")
+        for stage in PLANS[self.cfg.stage]:
+            if stage == "eval":
+                self.evaluate()
+            else:
+                self.train_stage(stage, logger)
+        return self.metrics

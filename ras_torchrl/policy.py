@@ -1,0 +1,40 @@
+"""The switching policy ``pi_RAS`` (paper eq. switch, Remark 3) as a TensorDict module."""
+
+from __future__ import annotations
+
+import torch
+from tensordict.nn import TensorDictModule
+from torch import nn
+
+from envs import Problem
+
+from .networks import CONTROL_ACTION, CONTROL_OBS, StageNetworks
+from .targets import transform_hg
+
+
+class SwitchingPolicy(nn.Module):
+    """``pi_RAS(x) = pi_V(x)`` where ``H_g(x) <= 0`` (outside the kernel), ``pi_H(x)`` elsewhere.
+
+    ``H_g`` is :func:`ras_torchrl.targets.transform_hg` of the stage-H value with the same
+    threshold used to train stage V, so the switch and the V targets agree.
+    """
+
+    def __init__(self, problem: Problem, h_nets: StageNetworks, v_nets: StageNetworks, hg_threshold: float):
+        super().__init__()
+        self.problem = problem
+        self.h_nets, self.v_nets = h_nets, v_nets
+        self.h_value = h_nets.value()
+        self.hg_threshold = float(hg_threshold)
+
+    def hg(self, x: torch.Tensor) -> torch.Tensor:
+        """``H_g(x)``, shape ``x.shape[:-1]``."""
+        return transform_hg(self.h_value(x).squeeze(-1), self.problem.target_margin(x), self.hg_threshold)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        use_h = (self.hg(x) > 0).unsqueeze(-1)
+        return torch.where(use_h, self.h_nets.control_policy(x), self.v_nets.control_policy(x))
+
+
+def make_switching_module(policy: SwitchingPolicy) -> TensorDictModule:
+    """``pi_RAS`` with the env's keys: ``("control", "observation") -> ("control", "action")``."""
+    return TensorDictModule(policy, in_keys=[CONTROL_OBS], out_keys=[CONTROL_ACTION])

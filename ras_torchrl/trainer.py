@@ -1,0 +1,236 @@
+"""Training loop of one stage (H, V or RA): collect, extend, sample, update, soft-update, log,
+evaluate, checkpoint. The stage only changes the loss's target rule."""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import torch
+from omegaconf import DictConfig
+from torchrl.objectives import SoftUpdate
+from tqdm.auto import tqdm
+
+from envs import Problem
+
+from .checkpoint import load_checkpoint, save_checkpoint, stage_checkpoint_path
+from .data import make_collector, make_env, make_exploration_policy, make_replay_buffer, transitions
+from .loss import MaxMinDDPGLoss
+from .networks import StageNetworks
+from .targets import TargetRule
+
+log = logging.getLogger(__name__)
+
+#: ``evaluator(nets) -> metrics``; ``metrics["score"]`` (higher is better) picks the best checkpoint
+Evaluator = Callable[[StageNetworks], dict]
+
+
+class StageTrainer:
+    """Trains one stage and keeps its checkpoints in ``run_dir/checkpoints/{stage}_{last,best}.pt``.
+
+    Args:
+        problem: the game.
+        stage: ``"H"``, ``"V"`` or ``"RA"``.
+        cfg: the ``algo`` config node (see ``conf/algo/ddpg.yaml``).
+        run_dir: the run directory.
+        h_value: stage V only: the frozen stage-H value labelling ``H_g`` in batch.
+        evaluator: set-quality metrics, run every ``train.eval_interval`` updates.
+        logger: a TorchRL logger or ``None``.
+        resume: continue from ``{stage}_last.pt`` if it exists.
+    """
+
+    def __init__(
+        self,
+        problem: Problem,
+        stage: str,
+        cfg: DictConfig,
+        run_dir: Path,
+        *,
+        device: str = "cpu",
+        seed: int = 0,
+        h_value: torch.nn.Module | None = None,
+        evaluator: Evaluator | None = None,
+        logger=None,
+        resume: bool = False,
+    ):
+        self.problem, self.stage, self.cfg = problem, stage, cfg
+        self.run_dir, self.device = Path(run_dir), torch.device(device)
+        self.evaluator, self.logger = evaluator, logger
+        self.stage_cfg = cfg.stages[stage]
+        torch.manual_seed(seed)
+        self.nets = StageNetworks(problem, {"critic": cfg.critic, **cfg.network}).to(self.device)
+        rule = TargetRule(stage, h_value, cfg.hg_threshold)
+        self.loss = MaxMinDDPGLoss(
+            self.nets.control, self.nets.disturbance, self.nets.critic, rule, problem, cfg.critic, cfg.gamma
+        ).to(self.device)
+        self.target_updater = SoftUpdate(self.loss, tau=cfg.tau)
+        opt = cfg.optim
+        self.optimizers = {
+            "critic": torch.optim.Adam(self.loss.critic_params.values(True, True), lr=opt.critic_lr),
+            "control": torch.optim.Adam(self.loss.control_actor_params.values(True, True), lr=opt.actor_lr),
+            "disturbance": torch.optim.Adam(
+                self.loss.disturbance_actor_params.values(True, True), lr=opt.actor_lr
+            ),
+        }
+        col = cfg.collector
+        self.env = make_env(
+            problem,
+            col.num_envs,
+            self.stage_cfg.episode_steps,
+            self.stage_cfg.target_fraction,
+            self.device,
+            seed,
+        )
+        self.policy = make_exploration_policy(self.env, self.nets.control, self.nets.disturbance, col.sigma)
+        self.buffer = make_replay_buffer(cfg.replay_buffer.size, self.stage_cfg.batch_size, self.device)
+        self.updates, self.frames, self.train_seconds = 0, 0, 0.0
+        self.best_score, self.done = -float("inf"), False
+        self.last_metrics: dict = {}
+        self.best_metrics: dict = {}
+        if resume and stage_checkpoint_path(self.run_dir, stage).is_file():
+            self._restore(load_checkpoint(stage_checkpoint_path(self.run_dir, stage), problem.name, stage))
+
+    # ----------------------------------------------------------------- checkpoints
+    def _payload(self) -> dict:
+        return {
+            "stage": self.stage,
+            "problem": self.problem.describe(),
+            "network_config": self.nets.config,
+            "networks": self.nets.state_dict(),
+            "loss": self.loss.state_dict(),
+            "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
+            "counters": {"updates": self.updates, "frames": self.frames, "train_seconds": self.train_seconds},
+            "best_score": self.best_score,
+            "done": self.done,
+            "metrics": self.last_metrics,
+            "best_metrics": self.best_metrics,
+            "rng": {"torch": torch.get_rng_state(), "env": self.env.rng.get_state()},
+            "hg_threshold": float(self.cfg.hg_threshold),
+        }
+
+    def _restore(self, ckpt: dict) -> None:
+        if ckpt["network_config"] != self.nets.config:
+            raise ValueError(
+                f"cannot resume stage {self.stage}: checkpoint networks {ckpt['network_config']} differ "
+                f"from the configured {self.nets.config}"
+            )
+        self.loss.load_state_dict(ckpt["loss"])
+        for k, o in self.optimizers.items():
+            o.load_state_dict(ckpt["optimizers"][k])
+        c = ckpt["counters"]
+        self.updates, self.frames, self.train_seconds = c["updates"], c["frames"], c["train_seconds"]
+        self.best_score, self.done = ckpt["best_score"], ckpt["done"]
+        self.last_metrics, self.best_metrics = ckpt["metrics"], ckpt["best_metrics"]
+        torch.set_rng_state(ckpt["rng"]["torch"])
+        self.env.rng.set_state(ckpt["rng"]["env"])
+        log.info("stage %s: resumed at update %d", self.stage, self.updates)
+
+    def save(self, which: str = "last") -> Path:
+        path = stage_checkpoint_path(self.run_dir, self.stage, which)
+        save_checkpoint(path, self._payload())
+        return path
+
+    # ----------------------------------------------------------------- one update
+    def _step(self, opt_names, loss: torch.Tensor) -> None:
+        for k in opt_names:
+            self.optimizers[k].zero_grad(set_to_none=True)
+        loss.backward()
+        if self.cfg.optim.max_grad_norm:
+            for k in opt_names:
+                params = [p for g in self.optimizers[k].param_groups for p in g["params"]]
+                torch.nn.utils.clip_grad_norm_(params, self.cfg.optim.max_grad_norm)
+        for k in opt_names:
+            self.optimizers[k].step()
+
+    def update(self) -> dict:
+        batch = self.buffer.sample().to(self.device)
+        loss_critic, info = self.loss.loss_critic(batch)
+        if not torch.isfinite(loss_critic):
+            raise FloatingPointError(f"stage {self.stage}: non-finite critic loss at update {self.updates}")
+        self._step(("critic",), loss_critic)
+        out = {"loss_critic": loss_critic.detach(), **info}
+        if self.updates % self.cfg.optim.actor_update_interval == 0:
+            loss_actors = self.loss.loss_actors(batch)
+            self._step(("control", "disturbance"), loss_actors)
+            out["loss_actors"] = loss_actors.detach()
+        self.target_updater.step()
+        self.updates += 1
+        return out
+
+    # ----------------------------------------------------------------- loop
+    def evaluate(self) -> dict:
+        if self.evaluator is None:
+            return {}
+        self.nets.eval()
+        with torch.no_grad():
+            metrics = self.evaluator(self.nets)
+        self.nets.train()
+        self.last_metrics = metrics
+        self._log({f"eval/{k}": v for k, v in metrics.items()})
+        if metrics.get("score", -float("inf")) > self.best_score:
+            self.best_score, self.best_metrics = metrics["score"], metrics
+            self.save("best")
+        return metrics
+
+    def _log(self, scalars: dict) -> None:
+        if self.logger is not None:
+            for k, v in scalars.items():
+                self.logger.log_scalar(f"{self.stage}/{k}", float(v), step=self.updates)
+
+    def train(self) -> dict:
+        """Run (or finish) the stage; returns the metrics of its best checkpoint."""
+        total = int(self.stage_cfg.updates)
+        t = self.cfg.train
+        if self.done or self.updates >= total:
+            log.info("stage %s already trained (%d updates)", self.stage, self.updates)
+            self.done = True
+            return self.best_metrics
+        collector = make_collector(
+            self.env,
+            self.policy,
+            self.cfg.collector.frames_per_batch,
+            self.cfg.collector.init_random_frames,
+            self.device,
+        )
+        start = time.perf_counter()
+        seconds_before = self.train_seconds
+        pbar = tqdm(
+            total=total,
+            initial=self.updates,
+            desc=f"stage {self.stage}",
+            dynamic_ncols=True,
+            disable=not t.progress_bar,
+        )
+        try:
+            for data in collector:
+                self.buffer.extend(transitions(data))
+                self.frames += data.numel()
+                if len(self.buffer) < self.cfg.collector.init_random_frames:
+                    continue
+                for _ in range(int(self.cfg.collector.updates_per_batch)):
+                    out = self.update()
+                    pbar.update(1)
+                    self.train_seconds = seconds_before + time.perf_counter() - start
+                    if self.updates % t.log_interval == 0:
+                        scalars = {k: v.item() for k, v in out.items()}
+                        pbar.set_postfix({k: f"{v:.3g}" for k, v in scalars.items() if k.startswith("loss")})
+                        self._log({**scalars, "frames": self.frames})
+                    if self.updates % t.eval_interval == 0 or self.updates >= total:
+                        self.evaluate()
+                    if self.updates >= total:
+                        break
+                    if self.updates % t.checkpoint_interval == 0:
+                        self.save("last")
+                if self.updates >= total:
+                    break
+        finally:
+            collector.shutdown()
+            pbar.close()
+        self.done = True
+        self.save("last")
+        if not stage_checkpoint_path(self.run_dir, self.stage, "best").is_file():
+            self.best_metrics = self.last_metrics
+            self.save("best")
+        return self.best_metrics

@@ -1,0 +1,181 @@
+"""End to end through Hydra: tiny runs of the pipeline, resume after SIGKILL, sweeps, bad configs."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from ras_torchrl.checkpoint import load_checkpoint
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = [
+    "env=double_integrator",
+    "logger=none",
+    "algo.network.actor_hidden=[16]",
+    "algo.network.critic_hidden=[32,32]",
+    "algo.collector.num_envs=32",
+    "algo.collector.frames_per_batch=256",
+    "algo.collector.updates_per_batch=8",
+    "algo.collector.init_random_frames=512",
+    "algo.stages.H.batch_size=128",
+    "algo.stages.V.batch_size=128",
+    "algo.stages.RA.batch_size=128",
+    "algo.stages.H.updates=60",
+    "algo.stages.V.updates=60",
+    "algo.stages.RA.updates=60",
+    "algo.train.eval_interval=30",
+    "algo.train.checkpoint_interval=20",
+    "algo.train.progress_bar=false",
+    "eval.n_inside=20",
+    "eval.n_outside=20",
+    "eval.steps=50",
+    "eval.train_states=32",
+    "eval.train_steps=20",
+    "eval.grid_resolution=41",
+]
+
+
+def run(args, cwd=ROOT, check=True, **kw):
+    env = {**os.environ, "WANDB_MODE": "disabled", "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run(
+        [sys.executable, "-m", "ras_torchrl", *args],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        **kw,
+    )
+    if check and proc.returncode != 0:
+        raise AssertionError(f"exit {proc.returncode}\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
+    return proc
+
+
+def test_stage_all_writes_checkpoints_metrics_and_grid_values(tmp_path):
+    run([*TINY, "stage=all", f"hydra.run.dir={tmp_path}"])
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    for key in (
+        "ras_accuracy",
+        "ras_success_rate",
+        "ra_success_rate",
+        "ra_reach_rate",
+        "train_seconds_H",
+        "train_seconds_V",
+        "train_seconds_RA",
+        "as_iou_vs_grid",
+        "ras_iou_vs_grid",
+        "ras_accuracy_bang_bang",
+    ):
+        assert key in metrics, key
+        assert metrics[key] is None or 0 <= metrics[key] <= (1 if "seconds" not in key else 1e4)
+    assert metrics["updates_H"] == metrics["updates_V"] == 60
+    for stage in ("H", "V", "RA"):
+        for which in ("last", "best"):
+            ckpt = load_checkpoint(
+                tmp_path / "checkpoints" / f"{stage}_{which}.pt", "double_integrator", stage
+            )
+            assert set(ckpt["networks"]) and ckpt["network_config"]["critic"] == "value"
+    values = np.load(tmp_path / "values.npz")
+    assert values["H"].shape == values["V"].shape == (41, 41)
+    assert ((values["H_g"] > 0) == ((values["H"] >= -0.01) & (np.abs(values["axis_0"])[:, None] < 1))).all()
+    assert (tmp_path / "config.yaml").is_file()
+
+
+def test_stage_v_needs_a_matching_h_checkpoint(tmp_path):
+    proc = run([*TINY, "stage=V", f"hydra.run.dir={tmp_path / 'v'}"], check=False)
+    assert proc.returncode != 0 and "needs a trained stage H" in proc.stderr
+    run([*TINY, "stage=H", "algo.stages.H.updates=20", f"hydra.run.dir={tmp_path / 'h'}"])
+    proc = run(
+        [
+            *TINY,
+            "stage=V",
+            "env=harvester",
+            f"h_checkpoint={tmp_path / 'h'}",
+            f"hydra.run.dir={tmp_path / 'hv'}",
+        ],
+        check=False,
+    )
+    assert proc.returncode != 0 and "not 'harvester'" in proc.stderr
+    run(
+        [
+            *TINY,
+            "stage=V",
+            "algo.stages.V.updates=20",
+            f"h_checkpoint={tmp_path / 'h'}",
+            f"hydra.run.dir={tmp_path / 'v'}",
+        ]
+    )
+    assert (tmp_path / "v" / "checkpoints" / "V_best.pt").is_file()
+
+
+def test_resume_after_sigkill_loses_no_progress(tmp_path):
+    args = [*TINY, "stage=H", "algo.stages.H.updates=400", f"hydra.run.dir={tmp_path}"]
+    env = {**os.environ, "WANDB_MODE": "disabled", "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "ras_torchrl", *args],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    last = tmp_path / "checkpoints" / "H_last.pt"
+    deadline = time.time() + 240
+    at_kill = 0
+    while time.time() < deadline and proc.poll() is None:
+        if last.is_file():
+            try:
+                at_kill = load_checkpoint(last)["counters"]["updates"]
+            except Exception:  # being replaced right now: try again
+                at_kill = 0
+            if at_kill >= 100:
+                break
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert 100 <= at_kill < 400, "the run should have been killed mid-training"
+    torch_rng_at_kill = load_checkpoint(last)["rng"]["torch"]
+    out = run([*args, "resume=true"])
+    assert (
+        f"resumed at update {load_checkpoint(last)['counters']['updates']}" not in out.stderr
+    )  # finished now
+    resumed_from = int(out.stderr.split("resumed at update ")[1].split()[0])
+    assert resumed_from >= at_kill
+    final = load_checkpoint(last)
+    assert final["counters"]["updates"] == 400 and final["done"]
+    assert not torch.equal(final["rng"]["torch"], torch_rng_at_kill)
+    # a finished stage is not trained again
+    again = run([*args, "resume=true"])
+    assert "already trained" in again.stderr
+
+
+def test_multirun_sweep_gives_one_run_dir_per_seed(tmp_path):
+    run([*TINY, "-m", "stage=H", "algo.stages.H.updates=10", "seed=0,1", f"hydra.sweep.dir={tmp_path}"])
+    metrics = sorted(tmp_path.glob("*/metrics.json"))
+    assert len(metrics) == 2
+    assert all(json.loads(m.read_text())["updates_H"] == 10 for m in metrics)
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("stage=X", "unknown stage 'X'"),
+        ("+env.overrides.gravity=1", "valid constants"),
+        ("algo.critic=mlp", "unknown critic 'mlp'"),
+        ("device=cuda", "CUDA is not available"),
+        ("algo.gamma=1.5", "gamma must be in (0, 1)"),
+        ("algo.network.activation=gelu", "unknown activation 'gelu'"),
+        ("logger=wandb logger.mode=sometimes", "logger.mode must be one of"),
+    ],
+)
+def test_bad_configs_fail_with_clear_messages(tmp_path, override, message):
+    if override == "device=cuda" and torch.cuda.is_available():
+        pytest.skip("CUDA is available here")
+    proc = run([*TINY, *override.split(), f"hydra.run.dir={tmp_path}"], check=False)
+    assert proc.returncode != 0 and message in proc.stderr, proc.stderr[-2000:]

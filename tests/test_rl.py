@@ -1,0 +1,185 @@
+"""Max-min DDPG pieces on hand-made batches: targets, H_g, loss directions, the switch, checkpoints."""
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torch import nn
+
+from envs import get_problem
+from ras_torchrl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from ras_torchrl.loss import MaxMinDDPGLoss, reverse_gradient
+from ras_torchrl.networks import StageNetworks
+from ras_torchrl.policy import SwitchingPolicy
+from ras_torchrl.targets import TargetRule, bellman_target, transform_hg
+
+NET = {"actor_hidden": [16], "critic_hidden": [32, 32], "activation": "silu"}
+
+
+def batch(problem, x, u=None, d=None, x_next=None):
+    """A transition batch in the env's layout for states ``x [B, n]``."""
+    B = x.shape[0]
+    u = torch.zeros(B, problem.control_dim) if u is None else u
+    d = torch.zeros(B, problem.disturbance_dim) if d is None else d
+    x_next = problem.step(x, u, d) if x_next is None else x_next
+    info = {
+        "target_margin": problem.target_margin(x)[:, None],
+        "safety_margin": problem.safety_margin(x)[:, None],
+    }
+    return TensorDict(
+        {
+            "control": TensorDict({"observation": x[:, None], "action": u[:, None], "info": info}, [B, 1]),
+            "disturbance": TensorDict({"action": d[:, None]}, [B, 1]),
+            "next": {"control": TensorDict({"observation": x_next[:, None]}, [B, 1])},
+        },
+        [B],
+    )
+
+
+class Const(nn.Module):
+    """A stand-in value function: ``x -> c(x)`` from a lookup on the first coordinate."""
+
+    def __init__(self, fn):
+        super().__init__()
+        self.fn = fn
+
+    def forward(self, x):
+        return self.fn(x)[..., None]
+
+
+def test_bellman_target_rules_on_hand_made_batch():
+    p = get_problem("double_integrator")
+    x = torch.tensor([[0.5, 0.0], [1.5, 0.0], [3.0, 0.0], [-0.2, 4.8]])
+    td = batch(p, x)
+    g = torch.tensor([0.5, -0.5, -2.0, 0.8])[:, None]
+    l = torch.tensor([1.5, 0.5, -1.0, 0.2])[:, None]
+    torch.testing.assert_close(td["control", "info", "target_margin"], g)
+    torch.testing.assert_close(td["control", "info", "safety_margin"], l)
+    nxt = torch.tensor([-0.3, 0.4, 0.9, 0.1])[:, None]
+    gamma = 0.9
+    a, r = TargetRule("H")(td)
+    torch.testing.assert_close(
+        bellman_target(a, r, nxt, gamma), torch.minimum(torch.minimum(g, l), gamma * nxt)
+    )
+    a, r = TargetRule("RA")(td)
+    torch.testing.assert_close(
+        bellman_target(a, r, nxt, gamma), torch.minimum(l, torch.maximum(g, gamma * nxt))
+    )
+    h = Const(
+        lambda x: torch.where(x[..., 0].abs() < 0.6, torch.zeros_like(x[..., 0]), -torch.ones_like(x[..., 0]))
+    )
+    a, r = TargetRule("V", h, hg_threshold=0.01)(td)
+    hg = torch.tensor([0.5, -1.0, -1.0, 0.8])[:, None]  # H_g = g in the kernel (|x1| < 0.6), else H
+    torch.testing.assert_close(r, hg)
+    torch.testing.assert_close(
+        bellman_target(a, r, nxt, gamma), torch.minimum(l, torch.maximum(hg, gamma * nxt))
+    )
+    with pytest.raises(ValueError, match="stage V needs"):
+        TargetRule("V")
+    with pytest.raises(ValueError, match="valid: H, V, RA"):
+        TargetRule("X")
+
+
+def test_hg_sign_convention():
+    h = torch.tensor([0.0, -0.005, -0.02, -0.5, 0.0])
+    g = torch.tensor([0.3, 0.2, 0.4, 0.1, -0.1])
+    hg = transform_hg(h, g, 0.01)
+    torch.testing.assert_close(hg, torch.tensor([0.3, 0.2, -0.02, -0.5, -0.1]))
+    assert ((hg > 0) == ((h >= -0.01) & (g > 0))).all()
+
+
+@pytest.mark.parametrize("critic", ["q", "value"])
+def test_critic_loss_fits_the_bellman_target(critic):
+    torch.manual_seed(0)
+    p = get_problem("double_integrator")
+    nets = StageNetworks(p, {"critic": critic, **NET})
+    loss = MaxMinDDPGLoss(nets.control, nets.disturbance, nets.critic, TargetRule("H"), p, critic, 0.95)
+    x = p.sample(256, generator=torch.Generator().manual_seed(1))
+    td = batch(p, x, u=p.sample_low.new_ones(256, 1), d=-p.sample_low.new_ones(256, 1))
+    with torch.no_grad():
+        a, r = loss.rule(td)
+        target = bellman_target(a, r, loss.next_value(td), 0.95)  # fixed: target nets are not updated
+    opt = torch.optim.Adam(loss.critic_params.values(True, True), lr=3e-3)
+    first = None
+    for _ in range(300):
+        lc, _ = loss.loss_critic(td)
+        first = first if first is not None else lc.item()
+        opt.zero_grad()
+        lc.backward()
+        opt.step()
+    with torch.no_grad():
+        final = (loss.value(td) - target).pow(2).mean().item()
+    assert final < 0.05 * first
+
+
+@pytest.mark.parametrize("critic", ["q", "value"])
+def test_actor_loss_makes_control_ascend_and_disturbance_descend(critic):
+    torch.manual_seed(0)
+    p = get_problem("harvester")
+    nets = StageNetworks(p, {"critic": critic, **NET})
+    loss = MaxMinDDPGLoss(nets.control, nets.disturbance, nets.critic, TargetRule("H"), p, critic, 0.95)
+    x = p.sample(512, generator=torch.Generator().manual_seed(2))
+    td = batch(p, x)
+    value = lambda u, d: loss._critic_value(x, u, d, loss.critic_params).mean().item()  # noqa: E731
+    with torch.no_grad():
+        u0, d0 = nets.control_policy(x), nets.disturbance_policy(x)
+        before_u, before_d = value(u0, d0), value(u0, d0)
+    params = [
+        *loss.control_actor_params.values(True, True),
+        *loss.disturbance_actor_params.values(True, True),
+    ]
+    critic_before = [q.clone() for q in loss.critic_params.values(True, True)]
+    opt = torch.optim.Adam(params, lr=1e-2)
+    for _ in range(50):
+        la = loss.loss_actors(td)
+        opt.zero_grad()
+        la.backward()
+        opt.step()
+    with torch.no_grad():
+        u1, d1 = nets.control_policy(x), nets.disturbance_policy(x)
+        assert value(u1, d0) > before_u  # the control alone raises the critic
+        assert value(u0, d1) < before_d  # the disturbance alone lowers it
+    for q0, q1 in zip(critic_before, loss.critic_params.values(True, True)):
+        assert torch.equal(q0, q1) and q1.grad is None  # actor losses never touch the critic
+
+
+def test_reverse_gradient():
+    x = torch.tensor([1.0, -2.0], requires_grad=True)
+    y = reverse_gradient(x)
+    (y * torch.tensor([3.0, 4.0])).sum().backward()
+    torch.testing.assert_close(y.detach(), x.detach())
+    torch.testing.assert_close(x.grad, torch.tensor([-3.0, -4.0]))
+
+
+def test_switching_policy_uses_pi_h_exactly_where_hg_positive():
+    p = get_problem("double_integrator")
+    h_nets = StageNetworks(p, {"critic": "value", **NET})
+    v_nets = StageNetworks(p, {"critic": "value", **NET})
+    with torch.no_grad():  # H = 0 for x2 < 0 (in the kernel where also g > 0), -1 elsewhere
+        h_nets.critic.module.net = Const(lambda z: torch.where(z[..., 1] < 0, 0.0, -1.0))
+    h_nets.control.module.net = Const(lambda z: torch.full(z.shape[:-1], 5.0))  # tanh(5): ~ +u_max
+    v_nets.control.module.net = Const(lambda z: torch.full(z.shape[:-1], -5.0))
+    pi = SwitchingPolicy(p, h_nets, v_nets, hg_threshold=0.01)
+    x = torch.tensor([[0.5, -1.0], [0.5, 1.0], [2.0, -1.0], [-0.9, -4.0]])
+    hg = pi.hg(x)
+    torch.testing.assert_close(hg, torch.tensor([0.5, -1.0, -1.0, 0.1]), atol=1e-6, rtol=0)
+    u = pi(x)[:, 0]
+    assert (u[hg > 0] > 2.9).all() and (u[hg <= 0] < -2.9).all()
+
+
+def test_checkpoint_roundtrip_and_errors(tmp_path):
+    p = get_problem("harvester")
+    payload = {"stage": "H", "problem": p.describe(), "weights": {"w": torch.ones(3)}}
+    path = tmp_path / "checkpoints" / "H_last.pt"
+    save_checkpoint(path, payload)
+    assert not list(path.parent.glob(".*"))  # no temporary file left behind
+    assert load_checkpoint(path, "harvester", "H")["weights"]["w"].sum() == 3
+    with pytest.raises(CheckpointError, match="not 'vtol'"):
+        load_checkpoint(path, "vtol")
+    with pytest.raises(CheckpointError, match="expected stage V"):
+        load_checkpoint(path, "harvester", "V")
+    with pytest.raises(CheckpointError, match="not found"):
+        load_checkpoint(tmp_path / "nope.pt")
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match="cannot read"):
+        load_checkpoint(bad)
