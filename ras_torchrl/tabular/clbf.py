@@ -125,7 +125,11 @@ def certify(problem, q2: float, r: float, delta: float) -> CLBF | None:
     return dataclasses.replace(clbf, r_out=r_out) if r_out > r_in else None
 
 
-def clbf_baseline(problem, weights=np.logspace(-1, 1, 5), search_delta: float = 0.03,
+#: LQR weights (for both ``q2`` and ``r``) searched by ``clbf_baseline``
+LQR_WEIGHTS = (0.1, 0.316, 1.0, 3.16, 10.0)
+
+
+def clbf_baseline(problem, weights=LQR_WEIGHTS, search_delta: float = 0.03,
                   certify_delta: float = 0.01) -> CLBF:
     """The certified CLBF of largest area over the LQR weights ``q2, r`` in ``weights``."""
     found = [c for q2, r in itertools.product(weights, weights)
