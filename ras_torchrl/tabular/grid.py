@@ -109,7 +109,8 @@ class Stencil:
         vals = self.weight.reshape(corners, -1).T.reshape(-1)
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta")
-            return torch.sparse_csr_tensor(rows, cols, vals, (cols.numel() // corners, num_nodes))
+            return torch.sparse_csr_tensor(rows, cols, vals, (cols.numel() // corners, num_nodes),
+                                           check_invariants=False)
 
 
 def stencil(grid: Grid, points: torch.Tensor) -> Stencil:

@@ -61,15 +61,31 @@ def worst_disturbance(solution: TabularSolution, which: str, x: torch.Tensor,
     return solution.disturbances[value_at(solution, which, nxt).argmin(-1)]
 
 
-def switching_control(solution: TabularSolution, x: torch.Tensor) -> torch.Tensor:
-    """``pi_RAS(x)``: ``pi_V`` while ``H_g(x) <= 0``, then ``pi_H`` (eq. switch)."""
-    stay = (h_g(solution, x) > 0)[..., None]
-    return torch.where(stay, greedy_control(solution, "H_margin", x), greedy_control(solution, "V", x))
+class SwitchingPolicy:
+    """``pi_RAS`` (eq. switch: ``pi_V`` while ``H_g(x) <= 0``, then ``pi_H``) and the worst-case
+    disturbance against it, as two callables ``x -> action`` for ``ras_torchrl.rollout.rollout``.
 
+    The disturbance minimizes the value the active control maximizes, for the control actually
+    played; called on the same tensor right after ``control`` it reuses that control.
+    """
 
-def switching_disturbance(solution: TabularSolution, x: torch.Tensor) -> torch.Tensor:
-    """The worst case against ``pi_RAS``: it minimizes the value the active control maximizes."""
-    u = switching_control(solution, x)
-    stay = (h_g(solution, x) > 0)[..., None]
-    return torch.where(stay, worst_disturbance(solution, "H_margin", x, u),
-                       worst_disturbance(solution, "V", x, u))
+    def __init__(self, solution: TabularSolution):
+        self.solution = solution
+        self._last = None  # (x, stay, u) of the last control call
+
+    def _decide(self, x: torch.Tensor):
+        if self._last is not None and self._last[0] is x:
+            return self._last[1:]
+        s = self.solution
+        stay = (h_g(s, x) > 0)[..., None]
+        u = torch.where(stay, greedy_control(s, "H_margin", x), greedy_control(s, "V", x))
+        self._last = (x, stay, u)
+        return stay, u
+
+    def control(self, x: torch.Tensor) -> torch.Tensor:
+        return self._decide(x)[1]
+
+    def disturbance(self, x: torch.Tensor) -> torch.Tensor:
+        stay, u = self._decide(x)
+        return torch.where(stay, worst_disturbance(self.solution, "H_margin", x, u),
+                           worst_disturbance(self.solution, "V", x, u))

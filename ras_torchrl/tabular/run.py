@@ -24,8 +24,8 @@ def _trajectory(solution, start, steps):
     if not bool(policies.value_at(solution, "V", x0)[0] > 0):
         nodes = solution.grid.points()[solution.ras_set]
         x0 = nodes[(nodes - x0).norm(dim=-1).argmin()][None]
-    states = rollout(solution.problem, x0, lambda x: policies.switching_control(solution, x),
-                     lambda x: policies.switching_disturbance(solution, x), steps)
+    pi = policies.SwitchingPolicy(solution)
+    states = rollout(solution.problem, x0, pi.control, pi.disturbance, steps)
     stay = (policies.h_g(solution, states[:, 0]) > 0).nonzero()
     success = bool(ras_task_success(solution.problem, states)[0])
     return states[:, 0], (int(stay[0]) if len(stay) else None), success

@@ -1,0 +1,117 @@
+"""Grid solver: Bellman fixed points, accuracy vs the polygon oracle, Claim 1, rollouts."""
+
+import math
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+import envs
+from ras_torchrl.rollout import ras_task_success, reached_target, rollout
+from ras_torchrl.tabular import clbf, polygon, solve
+from ras_torchrl.tabular.bellman import TargetRule, backup, make_game
+from ras_torchrl.tabular.policies import SwitchingPolicy, value_at
+
+CFG = OmegaConf.load("conf/algo/tabular.yaml")
+
+
+@pytest.fixture(scope="session")
+def problem():
+    return envs.get_problem("double_integrator")
+
+
+@pytest.fixture(scope="session")
+def small(problem):
+    return solve(problem, resolution=151, control_points=CFG.control_points,
+                 disturbance_points=CFG.disturbance_points, tolerance=CFG.tolerance)
+
+
+@pytest.fixture(scope="session")
+def default(problem):
+    return solve(problem, resolution=CFG.resolution, control_points=CFG.control_points,
+                 disturbance_points=CFG.disturbance_points, tolerance=CFG.tolerance, with_ra=False)
+
+
+@pytest.fixture(scope="session")
+def oracle(problem):
+    kernel = polygon.viability_kernel(problem)
+    return kernel, polygon.reach_avoid_stay_set(problem, kernel.polygon)
+
+
+def test_bellman_fixed_points(problem, small):
+    s = small
+    game = make_game(problem, s.grid, s.controls, s.disturbances)
+    nodes = s.grid.points()
+    g, l = problem.target_margin(nodes), problem.safety_margin(nodes)
+    rules = [(TargetRule("H", torch.minimum(g, l), problem.gbar, None, s.gamma, False, True), s.H_margin),
+             (TargetRule("V", l, problem.safety_margin, s.H_g, s.gamma, True, False), s.V),
+             (TargetRule("RA", l, problem.safety_margin, g, s.gamma, True, False), s.V_RA)]
+    for rule, values in rules:
+        residual = (backup(game, rule, values, game.successor_cap(rule.cap_fn)) - values).abs().max()
+        assert residual <= CFG.tolerance, rule.name
+    assert s.H.max() <= 0 and (s.H[s.kernel] == 0).all() and (s.H[~s.kernel] <= 0).all()
+    assert torch.equal(s.H_g > 0, s.kernel)
+    assert (s.V <= l).all() and (s.V >= torch.minimum(l, s.H_g)).all()
+    assert (s.kernel <= s.ras_set).all() and (s.kernel <= (g > 0)).all()
+
+
+def test_default_grid_matches_oracle(default, oracle):
+    kernel, ras = oracle
+    vols = default.volumes()
+    assert abs(vols["as_volume"] / kernel.area - 1) < 0.02
+    assert abs(vols["ras_volume"] / ras.area - 1) < 0.02
+    assert all(c.converged for c in default.convergence.values())
+
+
+def _dilate(mask):
+    """One-cell dilation of a 2-D boolean grid (8-neighbourhood)."""
+    m = torch.nn.functional.max_pool2d(mask[None, None].float(), 3, stride=1, padding=1)
+    return m[0, 0] > 0
+
+
+def test_claim1_clbf_subset_ras_subset_ra(problem, small):
+    cert = clbf.certify(problem, 3.16, 1.0, delta=0.02)
+    assert cert is not None and cert.volume > 1.0
+    nodes = small.grid.points().double().numpy()
+    clbf_mask = torch.from_numpy(cert.contains(nodes))
+    assert clbf_mask.sum() > 100
+    assert (clbf_mask <= _dilate(small.ras_set)).all()
+    assert (small.ras_set <= _dilate(small.ra_set)).all()
+    assert small.grid.volume(clbf_mask) < small.volumes()["ras_volume"] < small.volumes()["ra_volume"]
+    # the CLBF controller does the RAS task from its set against bang-bang disturbances
+    gen = torch.Generator().manual_seed(1)
+    x0 = torch.from_numpy(nodes.reshape(-1, 2)[clbf_mask.reshape(-1).numpy()])
+    x0 = x0[torch.randperm(len(x0), generator=gen)[:100]]
+    states = rollout(problem, x0, lambda x: torch.from_numpy(cert.control(x.numpy())),
+                     lambda x: 2.0 * torch.sign(torch.randn(len(x), 1, generator=gen, dtype=x.dtype)), 300)
+    assert ras_task_success(problem, states, min_stay=50).all()
+
+
+def test_switching_policy_rollouts(problem, small):
+    gen = torch.Generator().manual_seed(0)
+    x = problem.sample(4000, gen)
+    inside = value_at(small, "V", x) > 0
+    x_in, x_out = x[inside][:200], x[~inside][:200]
+    assert len(x_in) == len(x_out) == 200
+    pi = SwitchingPolicy(small)
+    steps = 200
+    states = rollout(problem, torch.cat((x_in, x_out)), pi.control, pi.disturbance, steps)
+    success = ras_task_success(problem, states, min_stay=50)
+    assert success[:200].float().mean() >= 0.99
+    assert ras_task_success(problem, states)[200:].float().mean() <= 0.01  # literal protocol, outside
+
+    def bang_bang(x):
+        return torch.where(torch.rand(len(x), 1, generator=gen) < 0.5, -2.0, 2.0)
+
+    states = rollout(problem, x_in, pi.control, bang_bang, steps)
+    assert ras_task_success(problem, states, min_stay=50).float().mean() >= 0.99
+    assert reached_target(problem, states).all()
+
+
+def test_rollout_checks_protocol(problem):
+    # a state that sits in T forever succeeds; one that starts unsafe fails; leaving T at the end fails
+    x = torch.tensor([[0.0, 0.0], [3.0, 0.0], [0.9, 1.0]])
+    states = rollout(problem, x, lambda z: torch.zeros(len(z), 1), lambda z: torch.zeros(len(z), 1), 20)
+    assert ras_task_success(problem, states).tolist() == [True, False, False]
+    assert reached_target(problem, states).tolist() == [True, False, True]
+    assert math.isclose(float(states[-1, 2, 0]), 0.9 + 20 * 0.1 * 1.0, rel_tol=1e-5)
