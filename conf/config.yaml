@@ -7,6 +7,10 @@
 defaults:
   - env: double_integrator
   - algo: ddpg
+  # per-problem CPU defaults of the algorithm (budgets, network sizes): tuned/<algo>_<env>.yaml
+  - tuned: ${algo}_${env}
+  # the grid solver's settings, used as ground truth for 2-D problems (eval.grid)
+  - algo@eval.grid: tabular
   - logger: csv
   - experiment: null
   - _self_
@@ -31,9 +35,8 @@ eval:
   # set quality during training (picks the best checkpoint): rollouts when there is no grid
   train_states: 1000
   train_steps: 200
-  # 2-D problems: compare with the tabular sets (IoU) on this grid
+  # 2-D problems: compare with the tabular sets (IoU) on the grid of eval.grid (= algo/tabular.yaml)
   grid_reference: true
-  grid_resolution: 401
 
 hydra:
   run:

@@ -19,42 +19,14 @@ from envs import Problem
 from .data import sample_in_target
 from .networks import StageNetworks
 from .policy import SwitchingPolicy
+from .rollout import ras_task_success, reached_target, rollout
 from .targets import transform_hg
 
 log = logging.getLogger(__name__)
 Policy = Callable[[torch.Tensor], torch.Tensor]
 
 
-# ----------------------------------------------------------------- rollouts
-def rollout_margins(problem: Problem, x0: torch.Tensor, control: Policy, disturbance: Policy, steps: int):
-    """Batched closed-loop rollout; returns ``(g, l)`` of every visited state, each ``[steps + 1, B]``."""
-    x = x0
-    gs, ls = [problem.target_margin(x)], [problem.safety_margin(x)]
-    for _ in range(steps):
-        x = problem.step(x, control(x), disturbance(x))
-        gs.append(problem.target_margin(x))
-        ls.append(problem.safety_margin(x))
-    return torch.stack(gs), torch.stack(ls)
-
-
-def ras_task(g: torch.Tensor, l: torch.Tensor) -> torch.Tensor:
-    """RAS task (PROBLEMS.md): never ``l <= 0``; after its first entry into T, ``g > 0`` to the end."""
-    inside = g > 0
-    entered = inside.cummax(0).values
-    return (l > 0).all(0) & inside[-1] & (inside | ~entered).all(0)
-
-
-def reach_avoid_task(g: torch.Tensor, l: torch.Tensor) -> torch.Tensor:
-    """RA task: reach T at some step with ``l > 0`` at every step up to and including it."""
-    unsafe_before = (l <= 0).cummax(0).values
-    return ((g > 0) & ~unsafe_before).any(0)
-
-
-def stay_task(g: torch.Tensor, l: torch.Tensor) -> torch.Tensor:
-    """Stage-H task: in ``T ∩ C`` at every step."""
-    return ((g > 0) & (l > 0)).all(0)
-
-
+# ----------------------------------------------------------------- adversaries and sampling
 def bang_bang(problem: Problem, generator: torch.Generator) -> Policy:
     """A random vertex of the disturbance box at every step and state."""
     low, high = problem.disturbance_low, problem.disturbance_high
@@ -146,9 +118,12 @@ class SetEvaluator:
         control = nets.control_policy
         if self.stage == "V":
             control = SwitchingPolicy(p, self.h_nets, nets, self.hg_threshold)
-        g, l = rollout_margins(p, x0, control, nets.disturbance_policy, self.steps)
-        task = {"H": stay_task, "V": ras_task, "RA": reach_avoid_task}[self.stage]
-        pred, outcome = self.predicted(nets, x0), task(g, l)
+        states = rollout(p, x0, control, nets.disturbance_policy, self.steps)
+        if self.stage == "H":  # stay in T ∩ C at every step
+            outcome = ras_task_success(p, states, min_stay=self.steps + 1)
+        else:
+            outcome = (ras_task_success if self.stage == "V" else reached_target)(p, states)
+        pred = self.predicted(nets, x0)
         acc = balanced_accuracy(pred, outcome)
         return {
             "score": acc,
@@ -187,14 +162,13 @@ def evaluate_claims(
     pi_ras = SwitchingPolicy(problem, h_nets, v_nets, hg_threshold)
     adversaries = {"": v_nets.disturbance_policy, "_bang_bang": bang_bang(problem, gen)}
     for suffix, dist in adversaries.items():
-        g, l = rollout_margins(problem, torch.cat((x_in, x_out)), pi_ras, dist, steps)
-        success = ras_task(g, l)
+        success = ras_task_success(problem, rollout(problem, torch.cat((x_in, x_out)), pi_ras, dist, steps))
         pred = torch.arange(n_in + n_out) < n_in
         out[f"ras_accuracy{suffix}"] = rate(success == pred)
         out[f"ras_success_rate{suffix}"] = rate(success[:n_in])
         out[f"ras_outside_failure_rate{suffix}"] = rate(~success[n_in:])
         if ra_nets is not None:
-            g, l = rollout_margins(problem, x_in, ra_nets.control_policy, dist, steps)
-            out[f"ra_success_rate{suffix}"] = rate(ras_task(g, l))
-            out[f"ra_reach_rate{suffix}"] = rate(reach_avoid_task(g, l))
+            states = rollout(problem, x_in, ra_nets.control_policy, dist, steps)
+            out[f"ra_success_rate{suffix}"] = rate(ras_task_success(problem, states))
+            out[f"ra_reach_rate{suffix}"] = rate(reached_target(problem, states))
     return out

@@ -74,51 +74,60 @@ class MaxMinDDPGLoss(LossModule):
         self.gamma = float(gamma)
 
     # ----------------------------------------------------------------- pieces
-    def _act(self, x, which: str, params):
+    # The online modules hold the online parameters (shared with ``*_params``); only the target
+    # networks need ``to_module``, which is the expensive part of a functional call.
+    def _act(self, x: torch.Tensor, which: str, target: bool = False) -> torch.Tensor:
         module = getattr(self, f"{which}_actor")
-        with params.to_module(module):
+        if not target:
+            return module.module(x)
+        with getattr(self, f"target_{which}_actor_params").to_module(module):
             return module.module(x)
 
-    def _critic_value(self, x, u, d, params):
-        """``Q(x, u, d)`` or ``V(f(x, u, d))`` (``u, d`` ignored where ``None``: ``V(x)``)."""
-        with params.to_module(self.critic):
-            if self.critic_type == "q":
-                return self.critic.module(x, u, d)
-            if u is not None:
-                x = self.problem.step(x, u, d)
-            return self.critic.module(x)
+    def _critic_value(self, x, u, d, target: bool = False) -> torch.Tensor:
+        """``Q(x, u, d)``, or ``V(f(x, u, d))`` (``V(x)`` where ``u`` is ``None``)."""
+        if self.critic_type == "value" and u is not None:
+            x = self.problem.step(x, u, d)
+        args = (x, u, d) if self.critic_type == "q" else (x,)
+        if not target:
+            return self.critic.module(*args)
+        with self.target_critic_params.to_module(self.critic):
+            return self.critic.module(*args)
 
     def next_value(self, td: TensorDictBase) -> torch.Tensor:
         """Target-network estimate of ``max_u min_d W(f(x, u, d))``, shape ``[B, 1]``."""
         x = td.get(CONTROL_OBS)
         if self.critic_type == "q":
             x = td.get(("next", *CONTROL_OBS))
-        u = self._act(x, "control", self.target_control_actor_params)
-        d = self._act(x, "disturbance", self.target_disturbance_actor_params)
-        return self._critic_value(x, u, d, self.target_critic_params).squeeze(-1)
+        u = self._act(x, "control", target=True)
+        d = self._act(x, "disturbance", target=True)
+        return self._critic_value(x, u, d, target=True).squeeze(-1)
 
     def value(self, td: TensorDictBase) -> torch.Tensor:
         """The online critic at the batch: ``Q(x, u, d)`` of the stored actions, or ``V(x)``."""
         x = td.get(CONTROL_OBS)
         if self.critic_type == "q":
             u, d = td.get(("control", "action")), td.get(("disturbance", "action"))
-            return self._critic_value(x, u, d, self.critic_params).squeeze(-1)
-        return self._critic_value(x, None, None, self.critic_params).squeeze(-1)
+            return self._critic_value(x, u, d).squeeze(-1)
+        return self._critic_value(x, None, None).squeeze(-1)
 
     # ----------------------------------------------------------------- losses
     def loss_critic(self, td: TensorDictBase) -> tuple[torch.Tensor, dict]:
         with torch.no_grad():
             avoid, reach = self.rule(td)
-            target = bellman_target(avoid, reach, self.next_value(td), self.gamma)
+            target = bellman_target(avoid, reach, self.next_value(td), self.gamma, self.rule.margin_form)
         pred = self.value(td)
         loss = (pred - target).pow(2).mean()
         return loss, {"value_mean": pred.detach().mean(), "target_mean": target.mean()}
 
     def loss_actors(self, td: TensorDictBase) -> torch.Tensor:
         x = td.get(CONTROL_OBS).detach()
-        u = self._act(x, "control", self.control_actor_params)
-        d = reverse_gradient(self._act(x, "disturbance", self.disturbance_actor_params))
-        return -self._critic_value(x, u, d, self.critic_params.detach()).mean()
+        u = self._act(x, "control")
+        d = reverse_gradient(self._act(x, "disturbance"))
+        self.critic.requires_grad_(False)  # the critic is a fixed landscape for the actors
+        try:
+            return -self._critic_value(x, u, d).mean()
+        finally:
+            self.critic.requires_grad_(True)
 
     def forward(self, td: TensorDictBase) -> TensorDict:
         loss_critic, info = self.loss_critic(td)

@@ -84,24 +84,26 @@ class Actor(nn.Module):
         return self.scale.from_unit(torch.tanh(self.net(self.features(x))))
 
 
-def zero_output(net: nn.Sequential) -> nn.Sequential:
-    """Zero the last layer: the critic starts at W = 0 everywhere, an upper bound of H (H <= 0), so
-    the learned kernel shrinks onto AS from above instead of growing from an arbitrary offset."""
+def constant_output(net: nn.Sequential, value: float = 0.0) -> nn.Sequential:
+    """Start the critic at ``W = value`` everywhere (last layer: zero weights, bias ``value``).
+
+    Value iteration from above converges to the greatest fixed point, the right one for the
+    margin form of stage H (see :mod:`ras_torchrl.targets`)."""
     nn.init.zeros_(net[-1].weight)
-    nn.init.zeros_(net[-1].bias)
+    nn.init.constant_(net[-1].bias, float(value))
     return net
 
 
 class QCritic(nn.Module):
     """``Q(x, u, d)`` of the game, actions scaled to [-1, 1]."""
 
-    def __init__(self, problem: Problem, hidden: list[int], activation: str):
+    def __init__(self, problem: Problem, hidden: list[int], activation: str, init_value: float = 0.0):
         super().__init__()
         self.features = StateFeatures(problem)
         self.u_scale = BoxScale(problem.control_low, problem.control_high)
         self.d_scale = BoxScale(problem.disturbance_low, problem.disturbance_high)
         n_in = self.features.out_features + problem.control_dim + problem.disturbance_dim
-        self.net = zero_output(mlp(n_in, 1, hidden, activation))
+        self.net = constant_output(mlp(n_in, 1, hidden, activation), init_value)
 
     def forward(self, x, u, d):
         z = torch.cat((self.features(x), self.u_scale.to_unit(u), self.d_scale.to_unit(d)), dim=-1)
@@ -111,10 +113,10 @@ class QCritic(nn.Module):
 class ValueCritic(nn.Module):
     """State value ``V(x)`` (the paper's Algorithm 1)."""
 
-    def __init__(self, problem: Problem, hidden: list[int], activation: str):
+    def __init__(self, problem: Problem, hidden: list[int], activation: str, init_value: float = 0.0):
         super().__init__()
         self.features = StateFeatures(problem)
-        self.net = zero_output(mlp(self.features.out_features, 1, hidden, activation))
+        self.net = constant_output(mlp(self.features.out_features, 1, hidden, activation), init_value)
 
     def forward(self, x):
         return self.net(self.features(x))
@@ -130,16 +132,20 @@ def make_disturbance_actor(problem: Problem, hidden: list[int], activation: str)
     return TensorDictModule(net, in_keys=[DISTURBANCE_OBS], out_keys=[DISTURBANCE_ACTION])
 
 
-def make_critic(problem: Problem, critic: str, hidden: list[int], activation: str) -> TensorDictModule:
+def make_critic(
+    problem: Problem, critic: str, hidden: list[int], activation: str, init_value: float = 0.0
+) -> TensorDictModule:
     if critic == "q":
         return TensorDictModule(
-            QCritic(problem, hidden, activation),
+            QCritic(problem, hidden, activation, init_value),
             in_keys=[CONTROL_OBS, CONTROL_ACTION, DISTURBANCE_ACTION],
             out_keys=["state_action_value"],
         )
     if critic == "value":
         return TensorDictModule(
-            ValueCritic(problem, hidden, activation), in_keys=[CONTROL_OBS], out_keys=["state_value"]
+            ValueCritic(problem, hidden, activation, init_value),
+            in_keys=[CONTROL_OBS],
+            out_keys=["state_value"],
         )
     raise ValueError(f"unknown critic {critic!r}; valid: {', '.join(CRITICS)}")
 
@@ -165,9 +171,10 @@ class StageNetworks(nn.Module):
     """The three networks of one stage, built from a plain config dict (stored in checkpoints).
 
     ``config``: ``critic`` (``"q"`` | ``"value"``), ``actor_hidden``, ``critic_hidden``, ``activation``.
+    ``init_value``: the critic's initial constant output (weights are then trained or loaded).
     """
 
-    def __init__(self, problem: Problem, config: dict):
+    def __init__(self, problem: Problem, config: dict, init_value: float = 0.0):
         super().__init__()
         self.config = {
             "critic": str(config["critic"]),
@@ -178,7 +185,7 @@ class StageNetworks(nn.Module):
         c = self.config
         self.control = make_control_actor(problem, c["actor_hidden"], c["activation"])
         self.disturbance = make_disturbance_actor(problem, c["actor_hidden"], c["activation"])
-        self.critic = make_critic(problem, c["critic"], c["critic_hidden"], c["activation"])
+        self.critic = make_critic(problem, c["critic"], c["critic_hidden"], c["activation"], init_value)
 
     @property
     def critic_type(self) -> str:

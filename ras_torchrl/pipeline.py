@@ -184,7 +184,7 @@ class Pipeline:
         log.info("claims: %s", claims)
 
     def write_grid_values(self, h_nets, v_nets, ra_nets, hg_threshold: float) -> None:
-        """``values.npz``: learned H, H_g, V (and V_RA) on the tabular solver's grid."""
+        """``values.npz``: learned H_margin, H, H_g, V (and V_RA) on the tabular solver's grid."""
         ref = self.reference()
         nodes = ref.grid.points().to(self.device)
         shape = ref.H.shape

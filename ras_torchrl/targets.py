@@ -2,13 +2,22 @@
 
 All three equations of the paper (Sec. IV, PROBLEMS.md) share one form,
 
-    y(x) = min( avoid(x), max( reach(x), gamma * max_u min_d W(f(x, u, d)) ) ),
+    y(x) = min( avoid(x), max( reach(x), disc( max_u min_d W(f(x, u, d)) ) ) ),
 
 with, per stage,
 
     H  (viability kernel, eq. hbellman):  avoid = gbar = min(g, l),  reach = -inf
     V  (RAS value, eq. vValue):           avoid = l,                 reach = H_g (eq. Def_Hg)
     RA (LCRL reach-avoid baseline):       avoid = l,                 reach = g
+
+and ``disc(q) = gamma * q``, except that stage H is learned in *margin form*: ``disc(q) = q`` for
+``q >= 0``. Its fixed point ``H_margin`` equals the paper's ``H`` outside the kernel AS and is the
+worst-case margin ``min_t gbar(x_t)`` (> 0) inside it, so ``H = min(H_margin, 0)`` exactly (the
+``min(., 0)`` commutes with the monotone ``max_u min_d``). The paper's ``H`` is identically 0 on
+AS, so a learned ``H`` classifies by the sign of a noisy zero; ``H_margin`` is Lipschitz across
+the boundary and separates the set from its complement by a margin. The margin form has several
+fixed points (the paper's ``H`` is one); the greatest one is the right one, so stage-H critics
+start above it (see ``networks.StageNetworks``, ``init_value``).
 """
 
 from __future__ import annotations
@@ -22,19 +31,29 @@ TARGET_MARGIN = ("control", "info", "target_margin")
 SAFETY_MARGIN = ("control", "info", "safety_margin")
 
 
-def bellman_target(avoid: torch.Tensor, reach: torch.Tensor, next_value: torch.Tensor, gamma: float):
-    """``min(avoid, max(reach, gamma * next_value))``."""
-    return torch.minimum(avoid, torch.maximum(reach, gamma * next_value))
+def bellman_target(
+    avoid: torch.Tensor,
+    reach: torch.Tensor,
+    next_value: torch.Tensor,
+    gamma: float,
+    margin_form: bool = False,
+):
+    """``min(avoid, max(reach, disc(next_value)))``, ``disc`` leaving positive values undiscounted
+    in margin form."""
+    disc = gamma * next_value
+    if margin_form:
+        disc = torch.where(next_value >= 0, next_value, disc)
+    return torch.minimum(avoid, torch.maximum(reach, disc))
 
 
-def transform_hg(h: torch.Tensor, g: torch.Tensor, threshold: float) -> torch.Tensor:
+def transform_hg(h: torch.Tensor, g: torch.Tensor, threshold: float = 0.0) -> torch.Tensor:
     """``H_g(x) = g(x)`` where ``x`` is in the kernel (``H >= -threshold``), else ``H(x)`` (eq. Def_Hg).
 
-    ``threshold`` absorbs the approximation error of a learned ``H``, which is 0 on the
-    kernel only up to that error. ``H_g > 0`` exactly on the (numerical) kernel inside T; the
-    switching policy uses the same function, so training and switching agree.
+    ``h`` may be the paper's ``H`` or the margin form ``H_margin`` (same sign outside AS, same
+    values below 0). ``H_g > 0`` exactly on the kernel inside T; the switching policy uses this
+    same function, so the V targets and the switch agree.
     """
-    return torch.where(h >= -threshold, g, h)
+    return torch.where(h >= -threshold, g, torch.minimum(h, torch.zeros_like(h)))
 
 
 class TargetRule(nn.Module):
@@ -53,6 +72,7 @@ class TargetRule(nn.Module):
         if (stage == "V") != (h_value is not None):
             raise ValueError("stage V needs the frozen stage-H value h_value, and only stage V takes one")
         self.stage = stage
+        self.margin_form = stage == "H"
         self.h_value = h_value
         self.hg_threshold = float(hg_threshold)
         if h_value is not None:

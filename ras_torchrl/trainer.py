@@ -60,19 +60,18 @@ class StageTrainer:
         self.evaluator, self.logger = evaluator, logger
         self.stage_cfg = cfg.stages[stage]
         torch.manual_seed(seed)
-        self.nets = StageNetworks(problem, {"critic": cfg.critic, **cfg.network}).to(self.device)
         rule = TargetRule(stage, h_value, cfg.hg_threshold)
+        self.nets = StageNetworks(problem, {"critic": cfg.critic, **cfg.network}, self._init_value(rule))
+        self.nets.to(self.device)
         self.loss = MaxMinDDPGLoss(
             self.nets.control, self.nets.disturbance, self.nets.critic, rule, problem, cfg.critic, cfg.gamma
         ).to(self.device)
         self.target_updater = SoftUpdate(self.loss, tau=cfg.tau)
         opt = cfg.optim
         self.optimizers = {
-            "critic": torch.optim.Adam(self.loss.critic_params.values(True, True), lr=opt.critic_lr),
-            "control": torch.optim.Adam(self.loss.control_actor_params.values(True, True), lr=opt.actor_lr),
-            "disturbance": torch.optim.Adam(
-                self.loss.disturbance_actor_params.values(True, True), lr=opt.actor_lr
-            ),
+            "critic": torch.optim.Adam(self.nets.critic.parameters(), lr=opt.critic_lr),
+            "control": torch.optim.Adam(self.nets.control.parameters(), lr=opt.actor_lr),
+            "disturbance": torch.optim.Adam(self.nets.disturbance.parameters(), lr=opt.actor_lr),
         }
         col = cfg.collector
         self.env = make_env(
@@ -91,6 +90,13 @@ class StageTrainer:
         self.best_metrics: dict = {}
         if resume and stage_checkpoint_path(self.run_dir, stage).is_file():
             self._restore(load_checkpoint(stage_checkpoint_path(self.run_dir, stage), problem.name, stage))
+
+    def _init_value(self, rule: TargetRule) -> float:
+        """Margin form (stage H) starts above its greatest fixed point: ``max gbar`` over the box."""
+        if not rule.margin_form:
+            return 0.0
+        x = self.problem.sample(100_000, generator=torch.Generator().manual_seed(0))
+        return float(self.problem.gbar(x).max())
 
     # ----------------------------------------------------------------- checkpoints
     def _payload(self) -> dict:

@@ -38,7 +38,7 @@ TINY = [
     "eval.steps=50",
     "eval.train_states=32",
     "eval.train_steps=20",
-    "eval.grid_resolution=41",
+    "eval.grid.resolution=41",
 ]
 
 
@@ -84,7 +84,9 @@ def test_stage_all_writes_checkpoints_metrics_and_grid_values(tmp_path):
             assert set(ckpt["networks"]) and ckpt["network_config"]["critic"] == "value"
     values = np.load(tmp_path / "values.npz")
     assert values["H"].shape == values["V"].shape == (41, 41)
-    assert ((values["H_g"] > 0) == ((values["H"] >= -0.01) & (np.abs(values["axis_0"])[:, None] < 1))).all()
+    in_target = np.abs(values["axis_0"])[:, None] < 1
+    assert ((values["H_g"] > 0) == ((values["H_margin"] >= 0) & in_target)).all()
+    assert (values["H"] <= 0).all() and (values["H"] == np.minimum(values["H_margin"], 0)).all()
     assert (tmp_path / "config.yaml").is_file()
 
 

@@ -79,12 +79,22 @@ def test_bellman_target_rules_on_hand_made_batch():
         TargetRule("X")
 
 
+def test_margin_form_keeps_positive_values_undiscounted():
+    avoid = torch.tensor([0.8, 0.8, -0.3, 0.8])
+    nxt = torch.tensor([0.5, -0.5, 0.5, 0.9])
+    reach = torch.full_like(avoid, -torch.inf)
+    y = bellman_target(avoid, reach, nxt, 0.9, margin_form=True)
+    torch.testing.assert_close(y, torch.tensor([0.5, -0.45, -0.3, 0.8]))
+    assert TargetRule("H").margin_form and not TargetRule("RA").margin_form
+
+
 def test_hg_sign_convention():
-    h = torch.tensor([0.0, -0.005, -0.02, -0.5, 0.0])
-    g = torch.tensor([0.3, 0.2, 0.4, 0.1, -0.1])
+    h = torch.tensor([0.0, -0.005, -0.02, -0.5, 0.0, 0.7])  # the paper's H, or H_margin (0.7)
+    g = torch.tensor([0.3, 0.2, 0.4, 0.1, -0.1, 0.9])
     hg = transform_hg(h, g, 0.01)
-    torch.testing.assert_close(hg, torch.tensor([0.3, 0.2, -0.02, -0.5, -0.1]))
+    torch.testing.assert_close(hg, torch.tensor([0.3, 0.2, -0.02, -0.5, -0.1, 0.9]))
     assert ((hg > 0) == ((h >= -0.01) & (g > 0))).all()
+    assert (transform_hg(h, g)[h < 0] < 0).all()  # default threshold 0: outside AS, H_g = H < 0
 
 
 @pytest.mark.parametrize("critic", ["q", "value"])
@@ -98,7 +108,7 @@ def test_critic_loss_fits_the_bellman_target(critic):
     with torch.no_grad():
         a, r = loss.rule(td)
         target = bellman_target(a, r, loss.next_value(td), 0.95)  # fixed: target nets are not updated
-    opt = torch.optim.Adam(loss.critic_params.values(True, True), lr=3e-3)
+    opt = torch.optim.Adam(nets.critic.parameters(), lr=3e-3)
     first = None
     for _ in range(300):
         lc, _ = loss.loss_critic(td)
@@ -116,18 +126,16 @@ def test_actor_loss_makes_control_ascend_and_disturbance_descend(critic):
     torch.manual_seed(0)
     p = get_problem("harvester")
     nets = StageNetworks(p, {"critic": critic, **NET})
+    nn.init.normal_(nets.critic.module.net[-1].weight)  # critics start constant: give this one a slope
     loss = MaxMinDDPGLoss(nets.control, nets.disturbance, nets.critic, TargetRule("H"), p, critic, 0.95)
     x = p.sample(512, generator=torch.Generator().manual_seed(2))
     td = batch(p, x)
-    value = lambda u, d: loss._critic_value(x, u, d, loss.critic_params).mean().item()  # noqa: E731
+    value = lambda u, d: loss._critic_value(x, u, d).mean().item()  # noqa: E731
     with torch.no_grad():
         u0, d0 = nets.control_policy(x), nets.disturbance_policy(x)
         before_u, before_d = value(u0, d0), value(u0, d0)
-    params = [
-        *loss.control_actor_params.values(True, True),
-        *loss.disturbance_actor_params.values(True, True),
-    ]
-    critic_before = [q.clone() for q in loss.critic_params.values(True, True)]
+    params = [*nets.control.parameters(), *nets.disturbance.parameters()]
+    critic_before = [q.clone() for q in nets.critic.parameters()]
     opt = torch.optim.Adam(params, lr=1e-2)
     for _ in range(50):
         la = loss.loss_actors(td)
@@ -138,7 +146,7 @@ def test_actor_loss_makes_control_ascend_and_disturbance_descend(critic):
         u1, d1 = nets.control_policy(x), nets.disturbance_policy(x)
         assert value(u1, d0) > before_u  # the control alone raises the critic
         assert value(u0, d1) < before_d  # the disturbance alone lowers it
-    for q0, q1 in zip(critic_before, loss.critic_params.values(True, True)):
+    for q0, q1 in zip(critic_before, nets.critic.parameters()):
         assert torch.equal(q0, q1) and q1.grad is None  # actor losses never touch the critic
 
 

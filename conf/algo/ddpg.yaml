@@ -5,9 +5,9 @@ name: ddpg
 critic: value
 gamma: 0.95
 tau: 0.005
-# a learned H is 0 on the kernel only up to its error: x is in AS iff H(x) >= -hg_threshold
-# (used for H_g in stage V and for the switch of pi_RAS alike)
-hg_threshold: 0.01
+# stage H learns the margin form of H (positive inside the kernel, see ras_torchrl/targets.py):
+# x is in AS iff H_margin(x) >= -hg_threshold; the same test gives H_g in stage V and the switch
+hg_threshold: 0.0
 network:
   actor_hidden: [128, 128]
   critic_hidden: [256, 256, 256]
@@ -19,8 +19,8 @@ optim:
   max_grad_norm: 10.0        # null disables clipping
 collector:
   num_envs: 256
-  frames_per_batch: 4096     # env steps per collector batch
-  updates_per_batch: 8       # gradient steps per collector batch
+  frames_per_batch: 1024     # env steps per collector batch
+  updates_per_batch: 16      # gradient steps per collector batch
   init_random_frames: 16384  # random-action warm-up (uniform over both boxes)
   sigma: 0.1                 # exploration noise, fraction of each box's half-width
 replay_buffer:

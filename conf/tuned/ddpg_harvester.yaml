@@ -1,0 +1,7 @@
+# @package _global_
+# Harvester, CPU default (stage=all within 60 minutes on 2 cores; see README).
+algo:
+  stages:
+    H: {updates: 20000}
+    V: {updates: 20000}
+    RA: {updates: 10000}

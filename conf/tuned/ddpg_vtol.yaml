@@ -1,0 +1,7 @@
+# @package _global_
+# VTOL (18-D), CPU default: runs end to end on a CPU; see the README for what it reaches.
+algo:
+  stages:
+    H: {updates: 20000}
+    V: {updates: 20000}
+    RA: {updates: 10000}

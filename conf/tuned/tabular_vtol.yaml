@@ -1,0 +1,2 @@
+# @package _global_
+# algo=tabular needs no per-problem tuning
