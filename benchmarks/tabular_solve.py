@@ -1,6 +1,7 @@
 """Benchmark of the tabular solver on the double integrator: solve time, iterations, accuracy.
 
     .venv/bin/python benchmarks/tabular_solve.py [--runs 3] [--resolutions 101 201 401] [--device cpu]
+        [--threads N]
 
 Prints, per resolution: the median solve time (H, V and RA) over ``--runs`` runs, the iterations per
 stage, and the AS / RAS volumes against the polygon oracle; and, for comparison, the AS volume
@@ -40,7 +41,10 @@ def main():
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--resolutions", type=int, nargs="+", default=[101, 201, 401])
     parser.add_argument("--device", default="cpu")
+    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     args = parser.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
     cfg = OmegaConf.load("conf/algo/tabular.yaml")
     problem = envs.get_problem("double_integrator")
     kernel = polygon.viability_kernel(problem)
