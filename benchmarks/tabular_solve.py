@@ -27,11 +27,22 @@ from ras_torchrl.tabular.solver import value_iteration
 def plain_kernel_volume(problem, cfg, resolution, device):
     """AS volume of the plain scheme ``H = min(gbar, gamma max min interp(H))``, ``AS = {H >= -1e-6}``."""
     grid = make_grid(problem, resolution, device=device)
-    game = make_game(problem, grid, action_set(problem, "control", cfg.control_points, device=device),
-                     action_set(problem, "disturbance", cfg.disturbance_points, device=device))
+    game = make_game(
+        problem,
+        grid,
+        action_set(problem, "control", cfg.control_points, device=device),
+        action_set(problem, "disturbance", cfg.disturbance_points, device=device),
+    )
     nodes = grid.points()
-    rule = TargetRule("H plain", problem.gbar(nodes), lambda x: torch.full(x.shape[:-1], torch.inf), None,
-                      cfg.gamma, discount_positive=True, start_from_above=True)
+    rule = TargetRule(
+        "H plain",
+        problem.gbar(nodes),
+        lambda x: torch.full(x.shape[:-1], torch.inf),
+        None,
+        cfg.gamma,
+        discount_positive=True,
+        start_from_above=True,
+    )
     H, _ = value_iteration(game, rule, cfg.tolerance, cfg.max_iterations)
     return grid.volume(H >= -1e-6)
 
@@ -50,25 +61,36 @@ def main():
     kernel = polygon.viability_kernel(problem)
     ras = polygon.reach_avoid_stay_set(problem, kernel.polygon)
     print(f"torch threads: {torch.get_num_threads()}, device: {args.device}")
-    print(f"oracle: AS {kernel.area:.4f} ({kernel.iterations} it), RAS {ras.area:.4f} ({ras.iterations} it); "
-          f"continuous-time AS 16/3 = {16 / 3:.4f}")
+    print(
+        f"oracle: AS {kernel.area:.4f} ({kernel.iterations} it), RAS {ras.area:.4f} ({ras.iterations} it); "
+        f"continuous-time AS 16/3 = {16 / 3:.4f}"
+    )
     for res in args.resolutions:
         times, sol = [], None
         for _ in range(args.runs):
-            sol = solve(problem, resolution=res, control_points=cfg.control_points,
-                        disturbance_points=cfg.disturbance_points, gamma=cfg.gamma, tolerance=cfg.tolerance,
-                        max_iterations=cfg.max_iterations, device=args.device)
+            sol = solve(
+                problem,
+                resolution=res,
+                control_points=cfg.control_points,
+                disturbance_points=cfg.disturbance_points,
+                gamma=cfg.gamma,
+                tolerance=cfg.tolerance,
+                max_iterations=cfg.max_iterations,
+                device=args.device,
+            )
             times.append(sol.solve_seconds)
         v = sol.volumes()
         iters = {k: c.iterations for k, c in sol.convergence.items()}
         plain = plain_kernel_volume(problem, cfg, res, args.device)
         runs = [round(t, 1) for t in times]
-        print(f"res {res}: solve median {statistics.median(times):.2f} s (runs {runs}), "
-              f"iterations {iters}\n"
-              f"    AS {v['as_volume']:.4f} ({100 * (v['as_volume'] / kernel.area - 1):+.2f} %), "
-              f"RAS {v['ras_volume']:.4f} ({100 * (v['ras_volume'] / ras.area - 1):+.2f} %), "
-              f"RA {v['ra_volume']:.4f}; plain bilinear AS {plain:.4f} "
-              f"({100 * (plain / kernel.area - 1):+.2f} %)")
+        print(
+            f"res {res}: solve median {statistics.median(times):.2f} s (runs {runs}), "
+            f"iterations {iters}\n"
+            f"    AS {v['as_volume']:.4f} ({100 * (v['as_volume'] / kernel.area - 1):+.2f} %), "
+            f"RAS {v['ras_volume']:.4f} ({100 * (v['ras_volume'] / ras.area - 1):+.2f} %), "
+            f"RA {v['ra_volume']:.4f}; plain bilinear AS {plain:.4f} "
+            f"({100 * (plain / kernel.area - 1):+.2f} %)"
+        )
 
 
 if __name__ == "__main__":

@@ -19,6 +19,8 @@ defaults:
 stage: all
 seed: 0
 device: cpu  # or cuda
+# torch intra-op threads (null: torch's default, one per core); use 1 per process in parallel sweeps
+threads: null
 # continue an interrupted run: point hydra.run.dir at its run directory and set resume=true
 resume: false
 # where finished stages come from when this run does not train them (checkpoint file or run dir);

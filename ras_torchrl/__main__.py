@@ -9,6 +9,7 @@ import logging
 from pathlib import Path
 
 import hydra
+import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
@@ -20,6 +21,8 @@ log = logging.getLogger("ras_torchrl")
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> dict:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
+    if cfg.get("threads"):
+        torch.set_num_threads(int(cfg.threads))
     problem = envs.get_problem(cfg.env.name, **OmegaConf.to_container(cfg.env.overrides, resolve=True))
     OmegaConf.save(cfg, run_dir / "config.yaml", resolve=True)
     if cfg.algo.name == "tabular":

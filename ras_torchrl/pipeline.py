@@ -39,9 +39,11 @@ def write_json(path: Path, data: dict) -> None:
 
 
 def load_stage(problem: Problem, where, stage: str, device) -> tuple[StageNetworks, dict]:
-    """The networks of a finished stage from a checkpoint file or run directory."""
-    ckpt = load_checkpoint(resolve_stage_checkpoint(where, stage), problem.name, stage)
-    return StageNetworks.from_checkpoint(problem, ckpt).to(device), ckpt
+    """The networks of a finished stage from a checkpoint file or run directory; the returned
+    checkpoint dict records its ``path``."""
+    path = resolve_stage_checkpoint(where, stage)
+    ckpt = load_checkpoint(path, problem.name, stage)
+    return StageNetworks.from_checkpoint(problem, ckpt).to(device), {**ckpt, "path": str(path)}
 
 
 def validate(cfg: DictConfig) -> None:
@@ -95,9 +97,17 @@ class Pipeline:
         if self._reference is None:
             from .tabular.solver import solve
 
-            log.info("solving the tabular reference on a %d-point grid", self.cfg.eval.grid_resolution)
+            grid = self.cfg.eval.grid
+            log.info("solving the tabular reference on a %d-point grid", grid.resolution)
             self._reference = solve(
-                self.problem, resolution=self.cfg.eval.grid_resolution, gamma=self.cfg.algo.gamma
+                self.problem,
+                resolution=grid.resolution,
+                control_points=grid.control_points,
+                disturbance_points=grid.disturbance_points,
+                gamma=self.cfg.algo.gamma,
+                tolerance=grid.tolerance,
+                max_iterations=grid.max_iterations,
+                device=self.device,
             )
         return self._reference
 
@@ -121,9 +131,11 @@ class Pipeline:
     # ----------------------------------------------------------------- stages
     def train_stage(self, stage: str, logger) -> None:
         h_nets = h_value = None
+        provenance = {}
         if stage == "V":
-            h_nets, _ = self._load("H", "stage V")
+            h_nets, h_ckpt = self._load("H", "stage V")
             h_value = h_nets.value()
+            provenance = {"h_checkpoint": h_ckpt["path"]}
         algo = self.cfg.algo
         evaluator = SetEvaluator(
             self.problem,
@@ -146,6 +158,7 @@ class Pipeline:
             evaluator=evaluator,
             logger=logger,
             resume=self.cfg.resume,
+            provenance=provenance,
         )
         best = trainer.train()
         self.save_metrics(

@@ -14,8 +14,9 @@ import torch
 Policy = Callable[[torch.Tensor], torch.Tensor]
 
 
-def rollout(problem, x0: torch.Tensor, control_policy: Policy, disturbance_policy: Policy,
-            steps: int) -> torch.Tensor:
+def rollout(
+    problem, x0: torch.Tensor, control_policy: Policy, disturbance_policy: Policy, steps: int
+) -> torch.Tensor:
     """States ``x_0 .. x_steps`` of ``x_{t+1} = f(x_t, pi_u(x_t), pi_d(x_t))``, shape ``(steps+1, B, n)``."""
     if steps < 0:
         raise ValueError(f"steps must be >= 0, got {steps}")

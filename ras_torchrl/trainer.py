@@ -39,6 +39,7 @@ class StageTrainer:
         evaluator: set-quality metrics, run every ``train.eval_interval`` updates.
         logger: a TorchRL logger or ``None``.
         resume: continue from ``{stage}_last.pt`` if it exists.
+        provenance: plain data stored in the checkpoints (e.g. the stage-H checkpoint of stage V).
     """
 
     def __init__(
@@ -54,10 +55,12 @@ class StageTrainer:
         evaluator: Evaluator | None = None,
         logger=None,
         resume: bool = False,
+        provenance: dict | None = None,
     ):
         self.problem, self.stage, self.cfg = problem, stage, cfg
         self.run_dir, self.device = Path(run_dir), torch.device(device)
         self.evaluator, self.logger = evaluator, logger
+        self.provenance = dict(provenance or {})
         self.stage_cfg = cfg.stages[stage]
         torch.manual_seed(seed)
         rule = TargetRule(stage, h_value, cfg.hg_threshold)
@@ -114,6 +117,7 @@ class StageTrainer:
             "best_metrics": self.best_metrics,
             "rng": {"torch": torch.get_rng_state(), "env": self.env.rng.get_state()},
             "hg_threshold": float(self.cfg.hg_threshold),
+            "provenance": self.provenance,
         }
 
     def _restore(self, ckpt: dict) -> None:

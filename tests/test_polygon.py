@@ -26,8 +26,10 @@ def test_kernel_hand_checkable_cases():
 
 
 def test_kernel_approaches_continuous_time_area():
-    errors = [abs(polygon.viability_kernel(envs.get_problem("double_integrator", dt=dt)).area - 16 / 3)
-              for dt in (0.1, 0.05, 0.025)]
+    errors = [
+        abs(polygon.viability_kernel(envs.get_problem("double_integrator", dt=dt)).area - 16 / 3)
+        for dt in (0.1, 0.05, 0.025)
+    ]
     assert errors[0] > errors[1] > errors[2]
     assert errors[2] < 0.06
 

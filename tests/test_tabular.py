@@ -22,14 +22,25 @@ def problem():
 
 @pytest.fixture(scope="session")
 def small(problem):
-    return solve(problem, resolution=151, control_points=CFG.control_points,
-                 disturbance_points=CFG.disturbance_points, tolerance=CFG.tolerance)
+    return solve(
+        problem,
+        resolution=151,
+        control_points=CFG.control_points,
+        disturbance_points=CFG.disturbance_points,
+        tolerance=CFG.tolerance,
+    )
 
 
 @pytest.fixture(scope="session")
 def default(problem):
-    return solve(problem, resolution=CFG.resolution, control_points=CFG.control_points,
-                 disturbance_points=CFG.disturbance_points, tolerance=CFG.tolerance, with_ra=False)
+    return solve(
+        problem,
+        resolution=CFG.resolution,
+        control_points=CFG.control_points,
+        disturbance_points=CFG.disturbance_points,
+        tolerance=CFG.tolerance,
+        with_ra=False,
+    )
 
 
 @pytest.fixture(scope="session")
@@ -43,9 +54,11 @@ def test_bellman_fixed_points(problem, small):
     game = make_game(problem, s.grid, s.controls, s.disturbances)
     nodes = s.grid.points()
     g, l = problem.target_margin(nodes), problem.safety_margin(nodes)
-    rules = [(TargetRule("H", torch.minimum(g, l), problem.gbar, None, s.gamma, False, True), s.H_margin),
-             (TargetRule("V", l, problem.safety_margin, s.H_g, s.gamma, True, False), s.V),
-             (TargetRule("RA", l, problem.safety_margin, g, s.gamma, True, False), s.V_RA)]
+    rules = [
+        (TargetRule("H", torch.minimum(g, l), problem.gbar, None, s.gamma, False, True), s.H_margin),
+        (TargetRule("V", l, problem.safety_margin, s.H_g, s.gamma, True, False), s.V),
+        (TargetRule("RA", l, problem.safety_margin, g, s.gamma, True, False), s.V_RA),
+    ]
     for rule, values in rules:
         residual = (backup(game, rule, values, game.successor_cap(rule.cap_fn)) - values).abs().max()
         assert residual <= CFG.tolerance, rule.name
@@ -82,8 +95,13 @@ def test_claim1_clbf_subset_ras_subset_ra(problem, small):
     gen = torch.Generator().manual_seed(1)
     x0 = torch.from_numpy(nodes.reshape(-1, 2)[clbf_mask.reshape(-1).numpy()])
     x0 = x0[torch.randperm(len(x0), generator=gen)[:100]]
-    states = rollout(problem, x0, lambda x: torch.from_numpy(cert.control(x.numpy())),
-                     lambda x: 2.0 * torch.sign(torch.randn(len(x), 1, generator=gen, dtype=x.dtype)), 300)
+    states = rollout(
+        problem,
+        x0,
+        lambda x: torch.from_numpy(cert.control(x.numpy())),
+        lambda x: 2.0 * torch.sign(torch.randn(len(x), 1, generator=gen, dtype=x.dtype)),
+        300,
+    )
     assert ras_task_success(problem, states, min_stay=50).all()
 
 

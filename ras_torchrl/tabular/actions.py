@@ -20,7 +20,9 @@ def action_set(problem, agent: str, points, dtype=torch.float32, device="cpu") -
     pts = [int(points)] * dim if isinstance(points, int) else [int(p) for p in points]
     if len(pts) != dim or min(pts) < 2:
         raise ValueError(f"{agent} points must be >= 2 for each of {dim} dimensions (corners), got {points}")
-    axes = [torch.linspace(float(lo), float(hi), n, dtype=torch.float64) for lo, hi, n in zip(low, high, pts,
-                                                                                           strict=True)]
+    axes = [
+        torch.linspace(float(lo), float(hi), n, dtype=torch.float64)
+        for lo, hi, n in zip(low, high, pts, strict=True)
+    ]
     grid = torch.tensor(list(itertools.product(*[a.tolist() for a in axes])), dtype=torch.float64)
     return grid.to(dtype=dtype, device=device)

@@ -46,8 +46,14 @@ import numpy as np
 from .polygon import double_integrator_game
 
 
-def dare(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, iterations: int = 100,
-         tolerance: float = 1e-13) -> np.ndarray:
+def dare(
+    A: np.ndarray,
+    B: np.ndarray,
+    Q: np.ndarray,
+    R: np.ndarray,
+    iterations: int = 100,
+    tolerance: float = 1e-13,
+) -> np.ndarray:
     """Solution ``P`` of the discrete algebraic Riccati equation (structure-preserving doubling)."""
     eye = np.eye(len(A))
     a, g, h = A.copy(), B @ np.linalg.solve(R, B.T), Q.copy()
@@ -106,16 +112,18 @@ def certify(problem, q2: float, r: float, delta: float) -> CLBF | None:
     r_safe = min((problem.obstacle_center - problem.obstacle_radius) / x1_reach, problem.domain / x2_reach)
     r_in = problem.target_radius / x1_reach
     margin = (np.linalg.norm(L.T @ A @ to_x, 2) + 1) * delta / math.sqrt(2)
-    clbf = CLBF(A, B, P, game.u_low, game.u_high, (game.d_low + game.d_high) / 2, q2, r, r_in, r_safe, delta,
-                margin)
+    clbf = CLBF(
+        A, B, P, game.u_low, game.u_high, (game.d_low + game.d_high) / 2, q2, r, r_in, r_safe, delta, margin
+    )
     axis = np.arange(-r_safe - delta, r_safe + 2 * delta, delta)
     z = np.stack(np.meshgrid(axis, axis, indexing="ij"), -1).reshape(-1, 2)
     radius = np.linalg.norm(z, axis=1)
     z, radius = z[radius <= r_safe + delta], radius[radius <= r_safe + delta]
     x = z @ to_x.T
     u = clbf.control(x)[:, 0]
-    nxt = np.maximum(*[np.linalg.norm((x @ A.T + np.outer(u + d, B)) @ L, axis=1)
-                       for d in (game.d_low, game.d_high)])
+    nxt = np.maximum(
+        *[np.linalg.norm((x @ A.T + np.outer(u + d, B)) @ L, axis=1) for d in (game.d_low, game.d_high)]
+    )
     decrease = nxt - radius < -margin
     stays_inside = nxt < r_in - margin
     if np.any(~(decrease | stays_inside)[radius <= r_in + delta]):
@@ -129,11 +137,15 @@ def certify(problem, q2: float, r: float, delta: float) -> CLBF | None:
 LQR_WEIGHTS = (0.1, 0.316, 1.0, 3.16, 10.0)
 
 
-def clbf_baseline(problem, weights=LQR_WEIGHTS, search_delta: float = 0.03,
-                  certify_delta: float = 0.01) -> CLBF:
+def clbf_baseline(
+    problem, weights=LQR_WEIGHTS, search_delta: float = 0.03, certify_delta: float = 0.01
+) -> CLBF:
     """The certified CLBF of largest area over the LQR weights ``q2, r`` in ``weights``."""
-    found = [c for q2, r in itertools.product(weights, weights)
-             if (c := certify(problem, q2, r, search_delta)) is not None]
+    found = [
+        c
+        for q2, r in itertools.product(weights, weights)
+        if (c := certify(problem, q2, r, search_delta)) is not None
+    ]
     for candidate in sorted(found, key=lambda c: -c.volume):
         final = certify(problem, candidate.q2, candidate.r, certify_delta)
         if final is not None:

@@ -65,7 +65,7 @@ def ras_set_figure(solution, path: pathlib.Path, clbf_mask=None, trajectory=None
         t = trajectory.cpu().numpy()
         k = len(t) if switch_step is None else switch_step + 1
         ax.plot(t[:k, 0], t[:k, 1], ".-", color="tab:blue", ms=3, label="pi_V (reach)")
-        ax.plot(t[k - 1:, 0], t[k - 1:, 1], ".-", color="tab:orange", ms=3, label="pi_H (stay)")
+        ax.plot(t[k - 1 :, 0], t[k - 1 :, 1], ".-", color="tab:orange", ms=3, label="pi_H (stay)")
         ax.plot(t[0, 0], t[0, 1], "o", color="tab:blue")
     ax.legend(loc="lower left", fontsize=8)
     ax.set_title("RAS set and a switching-policy trajectory vs worst-case disturbance")

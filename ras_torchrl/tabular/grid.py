@@ -109,16 +109,21 @@ class Stencil:
         vals = self.weight.reshape(corners, -1).T.reshape(-1)
         with warnings.catch_warnings():
             warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta")
-            return torch.sparse_csr_tensor(rows, cols, vals, (cols.numel() // corners, num_nodes),
-                                           check_invariants=False)
+            return torch.sparse_csr_tensor(
+                rows, cols, vals, (cols.numel() // corners, num_nodes), check_invariants=False
+            )
 
 
 def stencil(grid: Grid, points: torch.Tensor) -> Stencil:
     """The multilinear interpolation stencil of ``points`` (shape ``(*batch, state_dim)``) on ``grid``."""
     points = points.to(grid.axes[0].dtype)
     low, h = grid.low, grid.spacing
-    lower, upper, frac, outside = [], [], [], torch.zeros(points.shape[:-1], dtype=points.dtype,
-                                                         device=points.device)
+    lower, upper, frac, outside = (
+        [],
+        [],
+        [],
+        torch.zeros(points.shape[:-1], dtype=points.dtype, device=points.device),
+    )
     for i, (n, periodic) in enumerate(zip(grid.shape, grid.periodic, strict=True)):
         s = (points[..., i] - low[i]) / h[i]
         if periodic:
@@ -136,7 +141,7 @@ def stencil(grid: Grid, points: torch.Tensor) -> Stencil:
         lower.append(i0)
         upper.append(i1)
         frac.append(t)
-    strides = [int(torch.tensor(grid.shape[i + 1:]).prod()) for i in range(len(grid.shape))]
+    strides = [int(torch.tensor(grid.shape[i + 1 :]).prod()) for i in range(len(grid.shape))]
     index, weight = [], []
     for corner in itertools.product((0, 1), repeat=len(grid.shape)):
         idx = sum((upper[i] if c else lower[i]) * strides[i] for i, c in enumerate(corner))

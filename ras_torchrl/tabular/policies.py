@@ -43,8 +43,11 @@ def h_g(solution: TabularSolution, x: torch.Tensor) -> torch.Tensor:
 
 
 def _next_values(solution, which, x):
-    return value_at(solution, which, successors(solution.problem, x.to(solution.grid.axes[0]),
-                                                solution.controls, solution.disturbances))
+    return value_at(
+        solution,
+        which,
+        successors(solution.problem, x.to(solution.grid.axes[0]), solution.controls, solution.disturbances),
+    )
 
 
 def greedy_control(solution: TabularSolution, which: str, x: torch.Tensor) -> torch.Tensor:
@@ -53,8 +56,9 @@ def greedy_control(solution: TabularSolution, which: str, x: torch.Tensor) -> to
     return solution.controls[best]
 
 
-def worst_disturbance(solution: TabularSolution, which: str, x: torch.Tensor,
-                      u: torch.Tensor) -> torch.Tensor:
+def worst_disturbance(
+    solution: TabularSolution, which: str, x: torch.Tensor, u: torch.Tensor
+) -> torch.Tensor:
     """``argmin_d W(f(x, u, d))`` for the control ``u`` played at ``x``, shape ``(..., disturbance_dim)``."""
     x = x.to(solution.grid.axes[0])
     nxt = solution.problem.step(x[..., None, :], u.to(x)[..., None, :], solution.disturbances)
@@ -87,5 +91,8 @@ class SwitchingPolicy:
 
     def disturbance(self, x: torch.Tensor) -> torch.Tensor:
         stay, u = self._decide(x)
-        return torch.where(stay, worst_disturbance(self.solution, "H_margin", x, u),
-                           worst_disturbance(self.solution, "V", x, u))
+        return torch.where(
+            stay,
+            worst_disturbance(self.solution, "H_margin", x, u),
+            worst_disturbance(self.solution, "V", x, u),
+        )

@@ -174,8 +174,14 @@ class LinearGame:
 def double_integrator_game(problem) -> LinearGame:
     """The double integrator of PROBLEMS.md as a ``LinearGame``."""
     dt = problem.dt
-    return LinearGame(np.array([[1.0, dt], [0.0, 1.0]]), np.array([dt**2, dt]), -problem.u_max,
-                      problem.u_max, -problem.d_max, problem.d_max)
+    return LinearGame(
+        np.array([[1.0, dt], [0.0, 1.0]]),
+        np.array([dt**2, dt]),
+        -problem.u_max,
+        problem.u_max,
+        -problem.d_max,
+        problem.d_max,
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -216,13 +222,16 @@ def viability_kernel(problem, tolerance: float = 1e-10, max_iterations: int = 20
     k0 = box(max(c - r, -dom), min(c + r, dom), -dom, dom)
     polys, converged = _iterate(lambda s: intersect(k0, game.pre(s)), k0, tolerance, max_iterations)
     kernel = polys[-1]
-    checks = {"not_decreasing": _not_nested(polys[1:], polys[:-1]),
-              "not_invariant": area(kernel) - area(intersect(kernel, game.pre(kernel)))}
+    checks = {
+        "not_decreasing": _not_nested(polys[1:], polys[:-1]),
+        "not_invariant": area(kernel) - area(intersect(kernel, game.pre(kernel))),
+    }
     return Recursion(kernel, len(polys) - 1, converged, [area(p) for p in polys], checks)
 
 
-def reach_avoid_stay_set(problem, kernel: np.ndarray, tolerance: float = 1e-10,
-                         max_iterations: int = 20000) -> Recursion:
+def reach_avoid_stay_set(
+    problem, kernel: np.ndarray, tolerance: float = 1e-10, max_iterations: int = 20000
+) -> Recursion:
     """RAS for the double integrator: ``R_0 = AS``, ``R_{k+1} = C' ∩ Pre(R_k)`` (module docstring)."""
     game = double_integrator_game(problem)
     dom = problem.domain

@@ -35,15 +35,28 @@ def run(problem, cfg, run_dir: pathlib.Path) -> dict:
     """Solve ``problem`` with the tabular solver; write ``metrics.json``, ``values.npz`` and PNGs."""
     run_dir = pathlib.Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    solution = solve(problem, resolution=cfg.resolution, control_points=cfg.control_points,
-                     disturbance_points=cfg.disturbance_points, gamma=cfg.gamma, tolerance=cfg.tolerance,
-                     max_iterations=cfg.max_iterations, device=cfg.device, progress=cfg.progress)
-    metrics = {**solution.volumes(), "solve_seconds": solution.solve_seconds,
-               "iterations": {k: c.iterations for k, c in solution.convergence.items()},
-               "converged": {k: c.converged for k, c in solution.convergence.items()},
-               "resolution": list(solution.grid.shape), "num_controls": len(solution.controls),
-               "num_disturbances": len(solution.disturbances), "gamma": solution.gamma,
-               "membership": "AS = {H_margin > 0}, RAS = {V > 0}, RA = {V_RA > 0}"}
+    solution = solve(
+        problem,
+        resolution=cfg.resolution,
+        control_points=cfg.control_points,
+        disturbance_points=cfg.disturbance_points,
+        gamma=cfg.gamma,
+        tolerance=cfg.tolerance,
+        max_iterations=cfg.max_iterations,
+        device=cfg.device,
+        progress=cfg.progress,
+    )
+    metrics = {
+        **solution.volumes(),
+        "solve_seconds": solution.solve_seconds,
+        "iterations": {k: c.iterations for k, c in solution.convergence.items()},
+        "converged": {k: c.converged for k, c in solution.convergence.items()},
+        "resolution": list(solution.grid.shape),
+        "num_controls": len(solution.controls),
+        "num_disturbances": len(solution.disturbances),
+        "gamma": solution.gamma,
+        "membership": "AS = {H_margin > 0}, RAS = {V > 0}, RA = {V_RA > 0}",
+    }
     clbf_mask = None
     if cfg.clbf and problem.name == "double_integrator":
         from .clbf import clbf_baseline
@@ -53,20 +66,34 @@ def run(problem, cfg, run_dir: pathlib.Path) -> dict:
         clbf_mask = torch.from_numpy(clbf.contains(solution.grid.points().cpu().double().numpy()))
         kernel = viability_kernel(problem)
         ras = reach_avoid_stay_set(problem, kernel.polygon)
-        metrics.update(clbf_volume=clbf.volume, clbf_lqr_weights={"q2": clbf.q2, "r": clbf.r},
-                       clbf_inside_ras=bool((~clbf_mask | solution.ras_set.cpu()).all()),
-                       oracle_as_volume=kernel.area, oracle_ras_volume=ras.area)
+        metrics.update(
+            clbf_volume=clbf.volume,
+            clbf_lqr_weights={"q2": clbf.q2, "r": clbf.r},
+            clbf_inside_ras=bool((~clbf_mask | solution.ras_set.cpu()).all()),
+            oracle_as_volume=kernel.area,
+            oracle_ras_volume=ras.area,
+        )
     if problem.state_dim == 2:
         states, switch, success = _trajectory(solution, list(cfg.trajectory_start), cfg.trajectory_steps)
-        metrics["trajectory"] = {"start": states[0].tolist(), "switch_step": switch,
-                                 "ras_task_success": success}
+        metrics["trajectory"] = {
+            "start": states[0].tolist(),
+            "switch_step": switch,
+            "ras_task_success": success,
+        }
         figures.value_heatmaps(solution, run_dir / "values_H_Hg.png")
         figures.ras_set_figure(solution, run_dir / "ras_set.png", clbf_mask, states, switch)
         figures.ra_vs_ras_figure(solution, run_dir / "ra_vs_ras.png")
-    grids = {"H": solution.H, "H_g": solution.H_g, "V": solution.V, "V_RA": solution.V_RA,
-             "H_margin": solution.H_margin}
-    np.savez_compressed(run_dir / "values.npz", **{f"axis_{i}": a.cpu().numpy()
-                                                   for i, a in enumerate(solution.grid.axes)},
-                        **{k: v.cpu().numpy() for k, v in grids.items()})
+    grids = {
+        "H": solution.H,
+        "H_g": solution.H_g,
+        "V": solution.V,
+        "V_RA": solution.V_RA,
+        "H_margin": solution.H_margin,
+    }
+    np.savez_compressed(
+        run_dir / "values.npz",
+        **{f"axis_{i}": a.cpu().numpy() for i, a in enumerate(solution.grid.axes)},
+        **{k: v.cpu().numpy() for k, v in grids.items()},
+    )
     (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
     return metrics

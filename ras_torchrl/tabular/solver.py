@@ -29,8 +29,9 @@ class Convergence:
     seconds: float
 
 
-def value_iteration(game: GridGame, rule: TargetRule, tolerance: float, max_iterations: int,
-                    progress: bool = False) -> tuple[torch.Tensor, Convergence]:
+def value_iteration(
+    game: GridGame, rule: TargetRule, tolerance: float, max_iterations: int, progress: bool = False
+) -> tuple[torch.Tensor, Convergence]:
     """Iterate ``rule``'s backup from its start until ``max |W_k - W_{k-1}| <= tolerance``."""
     if tolerance <= 0 or max_iterations < 1:
         raise ValueError(f"need tolerance > 0 and max_iterations >= 1, got {tolerance}, {max_iterations}")
@@ -38,8 +39,9 @@ def value_iteration(game: GridGame, rule: TargetRule, tolerance: float, max_iter
     cap_next = game.successor_cap(rule.cap_fn)
     values = rule.initial()
     residual = float("inf")
-    bar = tqdm(range(1, max_iterations + 1), desc=f"value iteration {rule.name}", disable=not progress,
-               leave=False)
+    bar = tqdm(
+        range(1, max_iterations + 1), desc=f"value iteration {rule.name}", disable=not progress, leave=False
+    )
     for k in bar:
         new = backup(game, rule, values, cap_next)
         residual = float((new - values).abs().max())
@@ -91,17 +93,30 @@ class TabularSolution:
     def volumes(self) -> dict[str, float]:
         nodes = self.grid.points()
         g = self.problem.target_margin(nodes)
-        out = {"as_volume": self.grid.volume(self.kernel), "ras_volume": self.grid.volume(self.ras_set),
-               "target_volume": self.grid.volume(g > 0),
-               "safe_volume": self.grid.volume(self.problem.safety_margin(nodes) > 0)}
+        out = {
+            "as_volume": self.grid.volume(self.kernel),
+            "ras_volume": self.grid.volume(self.ras_set),
+            "target_volume": self.grid.volume(g > 0),
+            "safe_volume": self.grid.volume(self.problem.safety_margin(nodes) > 0),
+        }
         if self.V_RA is not None:
             out["ra_volume"] = self.grid.volume(self.ra_set)
         return out
 
 
-def solve(problem, resolution=401, control_points=13, disturbance_points=5, gamma: float = 0.95,
-          tolerance: float = 1e-5, max_iterations: int = 2000, with_ra: bool = True, device="cpu",
-          dtype=torch.float32, progress: bool = False) -> TabularSolution:
+def solve(
+    problem,
+    resolution=401,
+    control_points=13,
+    disturbance_points=5,
+    gamma: float = 0.95,
+    tolerance: float = 1e-5,
+    max_iterations: int = 2000,
+    with_ra: bool = True,
+    device="cpu",
+    dtype=torch.float32,
+    progress: bool = False,
+) -> TabularSolution:
     """Solve stage H, then H_g, stage V and (``with_ra``) the RA baseline on a grid.
 
     ``control_points`` / ``disturbance_points``: values per action dimension, box corners included.
@@ -118,19 +133,24 @@ def solve(problem, resolution=401, control_points=13, disturbance_points=5, gamm
     setup = time.perf_counter() - start
 
     def rule(name, cap, cap_fn, floor, margin_form=False):
-        return TargetRule(name, cap, cap_fn, floor, gamma, discount_positive=not margin_form,
-                          start_from_above=margin_form)
+        return TargetRule(
+            name, cap, cap_fn, floor, gamma, discount_positive=not margin_form, start_from_above=margin_form
+        )
 
     conv = {}
-    h_margin, conv["H"] = value_iteration(game, rule("H", torch.minimum(g, l), problem.gbar, None, True),
-                                          tolerance, max_iterations, progress)
+    h_margin, conv["H"] = value_iteration(
+        game, rule("H", torch.minimum(g, l), problem.gbar, None, True), tolerance, max_iterations, progress
+    )
     H = torch.clamp(h_margin, max=0)
     H_g = torch.where(h_margin > 0, g, H)
-    V, conv["V"] = value_iteration(game, rule("V", l, problem.safety_margin, H_g), tolerance,
-                                   max_iterations, progress)
+    V, conv["V"] = value_iteration(
+        game, rule("V", l, problem.safety_margin, H_g), tolerance, max_iterations, progress
+    )
     V_RA = None
     if with_ra:
-        V_RA, conv["RA"] = value_iteration(game, rule("RA", l, problem.safety_margin, g), tolerance,
-                                           max_iterations, progress)
-    return TabularSolution(problem, grid, controls, disturbances, gamma, h_margin, H, H_g, V, V_RA, conv,
-                           setup)
+        V_RA, conv["RA"] = value_iteration(
+            game, rule("RA", l, problem.safety_margin, g), tolerance, max_iterations, progress
+        )
+    return TabularSolution(
+        problem, grid, controls, disturbances, gamma, h_margin, H, H_g, V, V_RA, conv, setup
+    )

@@ -1,0 +1,84 @@
+"""Training and policy throughput of the max-min DDPG pipeline.
+
+    python benchmarks/training_throughput.py [--repeats 3] [--problems harvester ...]
+
+For each problem and critic (``value``, ``q``), at the problem's CPU-default sizes
+(``conf/algo/ddpg.yaml`` + ``conf/tuned/ddpg_<problem>.yaml``): gradient updates per second of
+the whole stage-H loop (collector, replay buffer, losses, optimizers, soft update), and the rate
+of the switching policy ``pi_RAS`` on one state at a time (the paper reports 1,366 Hz for the
+harvester and 963 Hz for the VTOL on an RTX A6000 workstation). Medians of ``--repeats`` runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf
+
+from envs import PROBLEMS, get_problem
+from ras_torchrl.networks import StageNetworks
+from ras_torchrl.policy import SwitchingPolicy
+from ras_torchrl.trainer import StageTrainer
+
+CONF = Path(__file__).resolve().parents[1] / "conf"
+
+
+def algo_config(problem: str, critic: str, updates: int):
+    cfg = OmegaConf.merge(
+        OmegaConf.load(CONF / "algo" / "ddpg.yaml"),
+        OmegaConf.load(CONF / "tuned" / f"ddpg_{problem}.yaml").algo,
+    )
+    cfg.critic = critic
+    cfg.stages.H.updates = updates
+    cfg.collector.init_random_frames = cfg.stages.H.batch_size
+    cfg.train.progress_bar = False
+    cfg.train.checkpoint_interval = 10**9
+    return cfg
+
+
+def loop_rate(problem: str, critic: str, updates: int) -> float:
+    with tempfile.TemporaryDirectory() as run_dir:
+        trainer = StageTrainer(get_problem(problem), "H", algo_config(problem, critic, updates), run_dir)
+        trainer.train()
+        return trainer.updates / trainer.train_seconds
+
+
+def policy_rate(problem: str, steps: int = 2000) -> float:
+    p = get_problem(problem)
+    cfg = algo_config(problem, "value", 1)
+    nets = {k: StageNetworks(p, {"critic": "value", **cfg.network}).eval() for k in ("H", "V")}
+    pi = SwitchingPolicy(p, nets["H"], nets["V"], 0.0)
+    x = p.sample(1)
+    with torch.no_grad():
+        for _ in range(50):
+            pi(x)
+        start = time.perf_counter()
+        for _ in range(steps):
+            pi(x)
+    return steps / (time.perf_counter() - start)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--updates", type=int, default=300)
+    parser.add_argument("--problems", nargs="+", default=list(PROBLEMS))
+    args = parser.parse_args()
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, median of {args.repeats} runs")
+    print(f"{'problem':<18} {'value: upd/s':>13} {'q: upd/s':>10} {'pi_RAS Hz':>10}")
+    for name in args.problems:
+        rates = [
+            statistics.median(loop_rate(name, c, args.updates) for _ in range(args.repeats))
+            for c in ("value", "q")
+        ]
+        hz = statistics.median(policy_rate(name) for _ in range(args.repeats))
+        print(f"{name:<18} {rates[0]:>13.1f} {rates[1]:>10.1f} {hz:>10,.0f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
