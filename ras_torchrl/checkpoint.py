@@ -69,3 +69,13 @@ def resolve_stage_checkpoint(path_or_run_dir: str | Path, stage: str) -> Path:
     if not p.is_file():
         raise CheckpointError(f"stage-{stage} checkpoint not found: {p}")
     return p
+
+
+def load_stage(problem, where, stage: str, device="cpu"):
+    """``(networks, checkpoint)`` of a finished stage from a checkpoint file or a run directory
+    (its best checkpoint); the checkpoint dict also records its ``path``."""
+    from .networks import StageNetworks
+
+    path = resolve_stage_checkpoint(where, stage)
+    ckpt = load_checkpoint(path, problem.name, stage)
+    return StageNetworks.from_checkpoint(problem, ckpt).to(device), {**ckpt, "path": str(path)}

@@ -96,6 +96,7 @@ def make_collector(env, policy, frames_per_batch: int, init_random_frames: int, 
         total_frames=-1,
         init_random_frames=init_random_frames,
         device=device,
+        auto_register_policy_transforms=False,  # the policy is stateless: no InitTracker needed
     )
 
 

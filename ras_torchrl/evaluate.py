@@ -33,23 +33,29 @@ def bang_bang(problem: Problem, generator: torch.Generator) -> Policy:
 
     def policy(x: torch.Tensor) -> torch.Tensor:
         shape = (*x.shape[:-1], problem.disturbance_dim)
-        pick = torch.rand(shape, generator=generator, device=x.device) < 0.5
+        pick = (torch.rand(shape, generator=generator) < 0.5).to(x.device)
         return torch.where(pick, high.to(x), low.to(x))
 
     return policy
 
 
-def sample_where(problem: Problem, predicate, n: int, generator: torch.Generator, max_draws: int = 1_000_000):
-    """Up to ``n`` states uniform over ``{predicate(x)} ∩ box`` (batched rejection sampling);
-    fewer if the set is too small to find ``n`` in ``max_draws`` draws."""
+def sample_where(
+    problem: Problem, predicate, n: int, generator: torch.Generator, device="cpu", max_draws: int = 1_000_000
+):
+    """Up to ``n`` states uniform over ``{predicate(x)} ∩ box`` (batched rejection sampling) on
+    ``device``; fewer if the set is too small to find ``n`` in ``max_draws`` draws."""
     found, count, drawn = [], 0, 0
     while count < n and drawn < max_draws:
-        x = problem.sample(max(4 * n, 4096), generator=generator)
+        x = problem.sample(max(4 * n, 4096), generator=generator).to(device)
         drawn += len(x)
         x = x[predicate(x)]
         found.append(x)
         count += len(x)
     return torch.cat(found)[:n]
+
+
+def nets_device(nets: StageNetworks) -> torch.device:
+    return next(nets.parameters()).device
 
 
 def balanced_accuracy(pred: torch.Tensor, outcome: torch.Tensor) -> float:
@@ -115,6 +121,7 @@ class SetEvaluator:
             x0 = sample_in_target(p, self.n_states, gen)
         else:
             x0 = p.sample(self.n_states, generator=gen)
+        x0 = x0.to(nets_device(nets))
         control = nets.control_policy
         if self.stage == "V":
             control = SwitchingPolicy(p, self.h_nets, nets, self.hg_threshold)
@@ -152,8 +159,9 @@ def evaluate_claims(
     gen = torch.Generator().manual_seed(seed)
     v = v_nets.value()
     in_ras = lambda x: v(x).squeeze(-1) > 0  # noqa: E731
-    x_in = sample_where(problem, in_ras, n_inside, gen)
-    x_out = sample_where(problem, lambda x: ~in_ras(x), n_outside, gen)
+    device = nets_device(v_nets)
+    x_in = sample_where(problem, in_ras, n_inside, gen, device)
+    x_out = sample_where(problem, lambda x: ~in_ras(x), n_outside, gen, device)
     n_in, n_out = len(x_in), len(x_out)
     out: dict = {"eval_steps": steps, "eval_n_inside": n_in, "eval_n_outside": n_out}
     if n_in < n_inside:

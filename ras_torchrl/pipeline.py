@@ -18,10 +18,11 @@ from omegaconf import DictConfig
 
 from envs import Problem
 
-from .checkpoint import CheckpointError, load_checkpoint, resolve_stage_checkpoint
+from .checkpoint import CheckpointError, load_stage
 from .evaluate import SetEvaluator, evaluate_claims
+from .figures import learned_sets_figure
 from .logger import WANDB_MODES, make_logger
-from .networks import ACTIVATIONS, CRITICS, StageNetworks
+from .networks import ACTIVATIONS, CRITICS
 from .targets import transform_hg
 from .trainer import StageTrainer
 
@@ -38,14 +39,6 @@ def write_json(path: Path, data: dict) -> None:
     os.replace(tmp, path)
 
 
-def load_stage(problem: Problem, where, stage: str, device) -> tuple[StageNetworks, dict]:
-    """The networks of a finished stage from a checkpoint file or run directory; the returned
-    checkpoint dict records its ``path``."""
-    path = resolve_stage_checkpoint(where, stage)
-    ckpt = load_checkpoint(path, problem.name, stage)
-    return StageNetworks.from_checkpoint(problem, ckpt).to(device), {**ckpt, "path": str(path)}
-
-
 def validate(cfg: DictConfig) -> None:
     """Fail before any work on the config errors a user can make on the command line."""
     if cfg.stage not in PLANS:
@@ -57,8 +50,6 @@ def validate(cfg: DictConfig) -> None:
         raise ValueError(f"unknown activation {algo.network.activation!r}; valid: {', '.join(ACTIVATIONS)}")
     if not 0.0 < algo.gamma < 1.0:
         raise ValueError(f"algo.gamma must be in (0, 1), got {algo.gamma}")
-    if not 0.0 < algo.tau <= 1.0:
-        raise ValueError(f"algo.tau must be in (0, 1], got {algo.tau}")
     if algo.hg_threshold < 0:
         raise ValueError(f"algo.hg_threshold must be >= 0, got {algo.hg_threshold}")
     for key in ("num_envs", "frames_per_batch", "updates_per_batch"):
@@ -70,6 +61,8 @@ def validate(cfg: DictConfig) -> None:
             raise ValueError(
                 f"algo.stages.{stage}: need updates >= 1, episode_steps >= 1, target_fraction in [0, 1]"
             )
+        if not 0.0 < s.tau <= 1.0:
+            raise ValueError(f"algo.stages.{stage}.tau must be in (0, 1], got {s.tau}")
         if not 1 <= s.batch_size <= algo.replay_buffer.size:
             raise ValueError(f"algo.stages.{stage}.batch_size must be in [1, replay_buffer.size]")
     if cfg.logger.name == "wandb" and cfg.logger.mode not in WANDB_MODES:
@@ -193,6 +186,7 @@ class Pipeline:
             )
             if self.reference() is not None:
                 self.write_grid_values(h_nets, v_nets, ra_nets, v_ckpt["hg_threshold"])
+            self.write_figure(h_nets, v_nets, ra_nets, v_ckpt["hg_threshold"])
         self.save_metrics(claims)
         log.info("claims: %s", claims)
 
@@ -213,6 +207,37 @@ class Pipeline:
         for i, axis in enumerate(ref.grid.axes):
             out[f"axis_{i}"] = axis.cpu().numpy()
         np.savez(self.run_dir / "values.npz", **out)
+
+    def write_figure(self, h_nets, v_nets, ra_nets, hg_threshold: float) -> None:
+        """``sets.png``: the learned sets on the slice ``env.slice`` (with the grid sets in 2-D)."""
+        p = self.problem
+        sets = {
+            "AS": lambda x: transform_hg(h_nets.value()(x).squeeze(-1), p.target_margin(x), hg_threshold) > 0
+        }
+        sets["RAS"] = lambda x: v_nets.value()(x).squeeze(-1) > 0
+        if ra_nets is not None:
+            sets["RA"] = lambda x: ra_nets.value()(x).squeeze(-1) > 0
+        reference = None
+        if self.reference() is not None:
+            from .tabular import policies
+
+            ref = self.reference()
+            reference = {
+                "AS": lambda x: policies.in_kernel(ref, x),
+                "RAS": lambda x: policies.value_at(ref, "V", x) > 0,
+                "RA": lambda x: policies.value_at(ref, "V_RA", x) > 0,
+            }
+        point, dims = list(self.cfg.env.slice.point), tuple(self.cfg.env.slice.dims)
+        learned_sets_figure(
+            p,
+            sets,
+            self.run_dir / "sets.png",
+            point,
+            dims,
+            reference,
+            title=f"{p.name}: learned sets, slice through {point}",
+            device=self.device,
+        )
 
     def run(self) -> dict:
         logger = make_logger(self.cfg.logger, self.run_dir, f"{self.problem.name}_{self.cfg.stage}")

@@ -8,6 +8,7 @@ from torch import nn
 
 from envs import Problem
 
+from .checkpoint import load_stage
 from .networks import CONTROL_ACTION, CONTROL_OBS, StageNetworks
 from .targets import transform_hg
 
@@ -25,6 +26,14 @@ class SwitchingPolicy(nn.Module):
         self.h_nets, self.v_nets = h_nets, v_nets
         self.h_value = h_nets.value()
         self.hg_threshold = float(hg_threshold)
+
+    @classmethod
+    def from_run_dir(cls, problem: Problem, h_source, v_source=None, device="cpu") -> SwitchingPolicy:
+        """``pi_RAS`` from the best stage-H and stage-V checkpoints of a run directory (or of two:
+        ``h_source`` and ``v_source``, each a run directory or a checkpoint file)."""
+        h_nets, _ = load_stage(problem, h_source, "H", device)
+        v_nets, v_ckpt = load_stage(problem, v_source or h_source, "V", device)
+        return cls(problem, h_nets, v_nets, v_ckpt["hg_threshold"])
 
     def hg(self, x: torch.Tensor) -> torch.Tensor:
         """``H_g(x)``, shape ``x.shape[:-1]``."""

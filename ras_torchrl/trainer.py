@@ -69,7 +69,7 @@ class StageTrainer:
         self.loss = MaxMinDDPGLoss(
             self.nets.control, self.nets.disturbance, self.nets.critic, rule, problem, cfg.critic, cfg.gamma
         ).to(self.device)
-        self.target_updater = SoftUpdate(self.loss, tau=cfg.tau)
+        self.target_updater = SoftUpdate(self.loss, tau=self.stage_cfg.tau)
         opt = cfg.optim
         self.optimizers = {
             "critic": torch.optim.Adam(self.nets.critic.parameters(), lr=opt.critic_lr),

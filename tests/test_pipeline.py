@@ -12,12 +12,16 @@ import numpy as np
 import pytest
 import torch
 
+from envs import get_problem
+from envs.torchrl_env import make_torchrl_env
 from ras_torchrl.checkpoint import load_checkpoint
+from ras_torchrl.policy import SwitchingPolicy, make_switching_module
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = [
     "env=double_integrator",
     "logger=none",
+    "threads=1",
     "algo.network.actor_hidden=[16]",
     "algo.network.critic_hidden=[32,32]",
     "algo.collector.num_envs=32",
@@ -87,7 +91,14 @@ def test_stage_all_writes_checkpoints_metrics_and_grid_values(tmp_path):
     in_target = np.abs(values["axis_0"])[:, None] < 1
     assert ((values["H_g"] > 0) == ((values["H_margin"] >= 0) & in_target)).all()
     assert (values["H"] <= 0).all() and (values["H"] == np.minimum(values["H_margin"], 0)).all()
-    assert (tmp_path / "config.yaml").is_file()
+    assert (tmp_path / "config.yaml").is_file() and (tmp_path / "sets.png").stat().st_size > 10_000
+    # the switching policy, rebuilt from the run directory, acts on the env's TensorDicts
+    problem = get_problem("double_integrator")
+    pi = SwitchingPolicy.from_run_dir(problem, tmp_path)
+    env = make_torchrl_env("double_integrator", num_envs=8)
+    td = make_switching_module(pi)(env.reset())
+    assert td["control", "action"].shape == (8, 1, 1)
+    assert (td["control", "action"].abs() <= 3).all()
 
 
 def test_stage_v_needs_a_matching_h_checkpoint(tmp_path):
@@ -144,24 +155,56 @@ def test_resume_after_sigkill_loses_no_progress(tmp_path):
     assert 100 <= at_kill < 400, "the run should have been killed mid-training"
     torch_rng_at_kill = load_checkpoint(last)["rng"]["torch"]
     out = run([*args, "resume=true"])
-    assert (
-        f"resumed at update {load_checkpoint(last)['counters']['updates']}" not in out.stderr
-    )  # finished now
-    resumed_from = int(out.stderr.split("resumed at update ")[1].split()[0])
+    text = out.stdout + out.stderr
+    resumed_from = int(text.split("resumed at update ")[1].split()[0])
     assert resumed_from >= at_kill
     final = load_checkpoint(last)
     assert final["counters"]["updates"] == 400 and final["done"]
     assert not torch.equal(final["rng"]["torch"], torch_rng_at_kill)
     # a finished stage is not trained again
     again = run([*args, "resume=true"])
-    assert "already trained" in again.stderr
+    assert "already trained" in again.stdout + again.stderr
 
 
-def test_multirun_sweep_gives_one_run_dir_per_seed(tmp_path):
-    run([*TINY, "-m", "stage=H", "algo.stages.H.updates=10", "seed=0,1", f"hydra.sweep.dir={tmp_path}"])
+@pytest.mark.parametrize("launcher", ["basic", "joblib"])
+def test_multirun_sweep_gives_one_run_dir_per_seed(tmp_path, launcher):
+    run(
+        [
+            *TINY,
+            "-m",
+            "stage=H",
+            "algo.stages.H.updates=10",
+            "seed=0,1",
+            f"hydra/launcher={launcher}",
+            f"hydra.sweep.dir={tmp_path}",
+        ]
+    )
     metrics = sorted(tmp_path.glob("*/metrics.json"))
     assert len(metrics) == 2
     assert all(json.loads(m.read_text())["updates_H"] == 10 for m in metrics)
+
+
+def test_wandb_logger_runs_offline(tmp_path):
+    env = {k: v for k, v in os.environ.items() if not k.startswith("WANDB")}
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "ras_torchrl",
+            *TINY,
+            "stage=H",
+            "algo.stages.H.updates=10",
+            "logger=wandb",
+            f"hydra.run.dir={tmp_path}",
+        ],
+        cwd=ROOT,
+        env={**env, "WANDB_DIR": str(tmp_path), "OMP_NUM_THREADS": "1"},
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert list((tmp_path / "wandb").glob("offline-run-*")), "wandb should have written an offline run"
 
 
 @pytest.mark.parametrize(

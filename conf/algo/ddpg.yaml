@@ -4,7 +4,6 @@ name: ddpg
 # "q": Q(x, u, d) from stored transitions (the authors' code)
 critic: value
 gamma: 0.95
-tau: 0.005
 # stage H learns the margin form of H (positive inside the kernel, see ras_torchrl/targets.py):
 # x is in AS iff H_margin(x) >= -hg_threshold; the same test gives H_g in stage V and the switch
 hg_threshold: 0.0
@@ -25,22 +24,26 @@ collector:
   sigma: 0.1                 # exploration noise, fraction of each box's half-width
 replay_buffer:
   size: 500000
-# per stage: gradient updates, batch size, episode length (paper: H trains best on episodes twice
-# as long as V's), and the fraction of resets drawn inside the target set T
+# per stage: gradient updates, batch size, soft-update rate of the target networks, episode length
+# (paper: H trains best on episodes twice as long as V's), and the fraction of resets drawn inside
+# the target set T
 stages:
   H:
     updates: 6000
     batch_size: 1024
+    tau: 0.005
     episode_steps: 100
     target_fraction: 0.5
   V:
     updates: 6000
     batch_size: 1024
+    tau: 0.005
     episode_steps: 50
     target_fraction: 0.1
   RA:
     updates: 6000
     batch_size: 1024
+    tau: 0.005
     episode_steps: 50
     target_fraction: 0.1
 train:

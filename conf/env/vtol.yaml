@@ -2,3 +2,6 @@
 name: vtol
 # any constant of envs.VTOL, e.g. {d_max: 0.2}
 overrides: {}
+# plane of the sets figure (sets.png): the ego's (x, y) at z = 0 and rest, the other VTOLs at
+# rest at their way points
+slice: {dims: [0, 1], point: [0, 0, 0, 0, 0, 0, 1.5, 1.5, 0, 0, 0, 0, -1.5, 1.0, 0, 0, 0, 0]}

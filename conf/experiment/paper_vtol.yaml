@@ -25,9 +25,9 @@ algo:
   replay_buffer:
     size: 40000
   stages:
-    H: {updates: 500000, batch_size: 512, episode_steps: 500, target_fraction: 0.0}
-    V: {updates: 500000, batch_size: 512, episode_steps: 100, target_fraction: 0.0}
-    RA: {updates: 500000, batch_size: 512, episode_steps: 100, target_fraction: 0.0}
+    H: {updates: 500000, batch_size: 512, tau: 0.005, episode_steps: 500, target_fraction: 0.0}
+    V: {updates: 500000, batch_size: 512, tau: 0.005, episode_steps: 100, target_fraction: 0.0}
+    RA: {updates: 500000, batch_size: 512, tau: 0.005, episode_steps: 100, target_fraction: 0.0}
   train:
     eval_interval: 10000
     checkpoint_interval: 5000

@@ -5,6 +5,6 @@ algo:
     actor_hidden: [64, 64]
     critic_hidden: [128, 128, 128]
   stages:
-    H: {updates: 5000}
-    V: {updates: 5000}
-    RA: {updates: 5000}
+    H: {updates: 6000, tau: 0.02}
+    V: {updates: 6000, tau: 0.05}
+    RA: {updates: 5000, tau: 0.05}

@@ -1,0 +1,65 @@
+"""Figures of learned sets: a 2-D slice of the state space with the learned AS, RAS and RA sets,
+the target and the unsafe region (and, for 2-D problems, the tabular sets for comparison)."""
+
+from __future__ import annotations
+
+import pathlib
+from collections.abc import Callable
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import torch  # noqa: E402
+
+from envs import Problem  # noqa: E402
+
+SET_STYLES = {"AS": "tab:green", "RAS": "k", "RA": "tab:red"}
+
+
+def slice_points(problem: Problem, point, dims=(0, 1), resolution: int = 201) -> tuple:
+    """States on the plane through ``point`` spanned by ``dims``, over the sampling box."""
+    low, high = problem.sample_low, problem.sample_high
+    a = torch.linspace(float(low[dims[0]]), float(high[dims[0]]), resolution)
+    b = torch.linspace(float(low[dims[1]]), float(high[dims[1]]), resolution)
+    x = torch.tensor(point, dtype=torch.float32).expand(resolution, resolution, problem.state_dim).clone()
+    x[..., dims[0]], x[..., dims[1]] = torch.meshgrid(a, b, indexing="ij")
+    return a, b, x
+
+
+def learned_sets_figure(
+    problem: Problem,
+    sets: dict[str, Callable[[torch.Tensor], torch.Tensor]],
+    path: pathlib.Path,
+    point,
+    dims=(0, 1),
+    reference: dict[str, Callable[[torch.Tensor], torch.Tensor]] | None = None,
+    title: str = "",
+    device="cpu",
+) -> None:
+    """Contours of ``sets`` (name -> membership function of states) on a slice through ``point``;
+    the ``reference`` sets (same form, e.g. the tabular solution's) are drawn dashed."""
+    a, b, x = slice_points(problem, point, dims)
+    fig, ax = plt.subplots(figsize=(7, 5.5), constrained_layout=True)
+    a, b = a.numpy(), b.numpy()
+    target = (problem.target_margin(x) > 0).float().numpy().T
+    unsafe = (problem.safety_margin(x) <= 0).float().numpy().T
+    ax.contourf(a, b, target, levels=[0.5, 1.5], colors=["tab:green"], alpha=0.15)
+    ax.contourf(a, b, unsafe, levels=[0.5, 1.5], colors=["tab:gray"], alpha=0.5)
+    ax.fill([], [], color="tab:green", alpha=0.15, label="target T")
+    ax.fill([], [], color="tab:gray", alpha=0.5, label="unsafe")
+    layers = [(sets, "-", "learned"), (reference or {}, "--", "grid")]
+    with torch.no_grad():
+        for members, style, origin in layers:
+            for name, member in members.items():
+                mask = member(x.to(device)).float().cpu().numpy().T
+                color = SET_STYLES.get(name, "tab:blue")
+                if 0 < mask.max() and mask.min() < 1:
+                    ax.contour(a, b, mask, levels=[0.5], colors=color, linestyles=style)
+                ax.plot([], [], color=color, linestyle=style, label=f"{origin} {name}")
+    ax.set_xlabel(problem.state_names[dims[0]])
+    ax.set_ylabel(problem.state_names[dims[1]])
+    ax.legend(loc="lower left", fontsize=8)
+    ax.set_title(title or f"{problem.name}: learned sets")
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
