@@ -17,11 +17,11 @@ import torch
 from omegaconf import OmegaConf
 
 import envs
-from ras_torchrl.tabular import polygon, solve
+from ras_torchrl.tabular import polygon
 from ras_torchrl.tabular.actions import action_set
 from ras_torchrl.tabular.bellman import TargetRule, make_game
 from ras_torchrl.tabular.grid import make_grid
-from ras_torchrl.tabular.solver import value_iteration
+from ras_torchrl.tabular.solver import solve_from_config, value_iteration
 
 
 def plain_kernel_volume(problem, cfg, resolution, device):
@@ -68,16 +68,7 @@ def main():
     for res in args.resolutions:
         times, sol = [], None
         for _ in range(args.runs):
-            sol = solve(
-                problem,
-                resolution=res,
-                control_points=cfg.control_points,
-                disturbance_points=cfg.disturbance_points,
-                gamma=cfg.gamma,
-                tolerance=cfg.tolerance,
-                max_iterations=cfg.max_iterations,
-                device=args.device,
-            )
+            sol = solve_from_config(problem, cfg, resolution=res, device=args.device, progress=False)
             times.append(sol.solve_seconds)
         v = sol.volumes()
         iters = {k: c.iterations for k, c in sol.convergence.items()}

@@ -45,6 +45,6 @@ hydra:
     dir: outputs/${env.name}/${stage}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
     dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.num}_${hydra.job.override_dirname}
+    subdir: ${hydra.job.num}  # the overrides of each job are in <subdir>/.hydra/overrides.yaml
   job:
     chdir: false

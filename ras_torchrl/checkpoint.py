@@ -3,6 +3,7 @@ written atomically (temporary file + ``os.replace``), with clear errors on load.
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 from pathlib import Path
@@ -16,20 +17,39 @@ class CheckpointError(RuntimeError):
     """A checkpoint is missing, unreadable, or does not match what the caller needs."""
 
 
-def save_checkpoint(path: Path, payload: dict) -> None:
-    """Write ``payload`` to ``path`` atomically: a crash leaves the previous file intact."""
+def _umask_mode() -> int:
+    """The mode a plain ``open()`` would give a new file (``mkstemp`` uses 0600)."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
+def atomic_write(path: Path, write, mode: str = "wb") -> None:
+    """Call ``write(file)`` on a temporary file next to ``path``, then move it onto ``path``:
+    a crash leaves the previous file intact."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save({"format_version": FORMAT_VERSION, **payload}, f)
+        with os.fdopen(fd, mode) as f:
+            write(f)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, _umask_mode())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def save_checkpoint(path: Path, payload: dict) -> None:
+    """Write ``payload`` to ``path`` atomically."""
+    atomic_write(path, lambda f: torch.save({"format_version": FORMAT_VERSION, **payload}, f))
+
+
+def write_json(path: Path, data: dict) -> None:
+    """Write ``data`` as JSON to ``path`` atomically."""
+    atomic_write(path, lambda f: json.dump(data, f, indent=2, sort_keys=True), mode="w")
 
 
 def load_checkpoint(path: Path, problem_name: str | None = None, stage: str | None = None) -> dict:

@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +16,7 @@ from omegaconf import DictConfig
 
 from envs import Problem
 
-from .checkpoint import CheckpointError, load_stage
+from .checkpoint import CheckpointError, load_stage, write_json
 from .evaluate import SetEvaluator, evaluate_claims
 from .figures import learned_sets_figure
 from .logger import WANDB_MODES, make_logger
@@ -29,14 +27,6 @@ from .trainer import StageTrainer
 log = logging.getLogger(__name__)
 
 PLANS = {"H": ["H"], "V": ["V"], "RA": ["RA"], "all": ["H", "V", "RA", "eval"], "eval": ["eval"]}
-
-
-def write_json(path: Path, data: dict) -> None:
-    """Atomic JSON write."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    with os.fdopen(fd, "w") as f:
-        json.dump(data, f, indent=2, sort_keys=True)
-    os.replace(tmp, path)
 
 
 def validate(cfg: DictConfig) -> None:
@@ -88,19 +78,12 @@ class Pipeline:
         if self.problem.state_dim != 2 or not self.cfg.eval.grid_reference:
             return None
         if self._reference is None:
-            from .tabular.solver import solve
+            from .tabular.solver import solve_from_config
 
             grid = self.cfg.eval.grid
             log.info("solving the tabular reference on a %d-point grid", grid.resolution)
-            self._reference = solve(
-                self.problem,
-                resolution=grid.resolution,
-                control_points=grid.control_points,
-                disturbance_points=grid.disturbance_points,
-                gamma=self.cfg.algo.gamma,
-                tolerance=grid.tolerance,
-                max_iterations=grid.max_iterations,
-                device=self.device,
+            self._reference = solve_from_config(
+                self.problem, grid, gamma=self.cfg.algo.gamma, device=self.device, progress=False
             )
         return self._reference
 
@@ -195,9 +178,10 @@ class Pipeline:
         ref = self.reference()
         nodes = ref.grid.points().to(self.device)
         shape = ref.H.shape
-        h = h_nets.value()(nodes).squeeze(-1)
+        h = h_nets.value()(nodes).squeeze(-1)  # margin form: H = min(H_margin, 0)
         arrays = {
-            "H": h,
+            "H_margin": h,
+            "H": h.clamp(max=0),
             "H_g": transform_hg(h, self.problem.target_margin(nodes), hg_threshold),
             "V": v_nets.value()(nodes).squeeze(-1),
         }

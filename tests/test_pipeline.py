@@ -170,8 +170,8 @@ def test_resume_after_sigkill_loses_no_progress(tmp_path):
 def test_multirun_sweep_gives_one_run_dir_per_seed(tmp_path, launcher):
     run(
         [
-            *TINY,
             "-m",
+            *TINY,
             "stage=H",
             "algo.stages.H.updates=10",
             "seed=0,1",

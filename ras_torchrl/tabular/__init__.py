@@ -7,6 +7,6 @@
 ['as_volume', 'ra_volume']
 """
 
-from .solver import TabularSolution, solve, value_iteration
+from .solver import TabularSolution, solve, solve_from_config, value_iteration
 
-__all__ = ["TabularSolution", "solve", "value_iteration"]
+__all__ = ["TabularSolution", "solve", "solve_from_config", "value_iteration"]

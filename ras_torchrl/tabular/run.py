@@ -14,7 +14,7 @@ import torch
 
 from ..rollout import ras_task_success, rollout
 from . import figures, policies
-from .solver import solve
+from .solver import solve_from_config
 
 
 def _trajectory(solution, start, steps):
@@ -35,17 +35,7 @@ def run(problem, cfg, run_dir: pathlib.Path) -> dict:
     """Solve ``problem`` with the tabular solver; write ``metrics.json``, ``values.npz`` and PNGs."""
     run_dir = pathlib.Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    solution = solve(
-        problem,
-        resolution=cfg.resolution,
-        control_points=cfg.control_points,
-        disturbance_points=cfg.disturbance_points,
-        gamma=cfg.gamma,
-        tolerance=cfg.tolerance,
-        max_iterations=cfg.max_iterations,
-        device=cfg.device,
-        progress=cfg.progress,
-    )
+    solution = solve_from_config(problem, cfg)
     metrics = {
         **solution.volumes(),
         "solve_seconds": solution.solve_seconds,

@@ -154,3 +154,18 @@ def solve(
     return TabularSolution(
         problem, grid, controls, disturbances, gamma, h_margin, H, H_g, V, V_RA, conv, setup
     )
+
+
+def solve_from_config(problem, cfg, **overrides) -> TabularSolution:
+    """``solve`` with the keys of ``conf/algo/tabular.yaml`` (``overrides`` take precedence)."""
+    keys = (
+        "resolution",
+        "control_points",
+        "disturbance_points",
+        "gamma",
+        "tolerance",
+        "max_iterations",
+        "device",
+        "progress",
+    )
+    return solve(problem, **{**{k: cfg[k] for k in keys}, **overrides})
