@@ -1,8 +1,8 @@
 """Set quality and the paper's claims for learned stages (paper Sec. V-C, PROBLEMS.md protocols).
 
 - :class:`SetEvaluator`: per-stage score used while training (and to pick the best checkpoint):
-  IoU with the tabular sets on 2-D problems, otherwise the balanced accuracy of the predicted
-  set against batched rollouts.
+  IoU with the tabular sets on 2-D problems, otherwise the net verified fraction of the predicted
+  set against batched rollouts (states it claims correctly minus states it claims wrongly).
 - :func:`evaluate_claims`: Claim 2 (set accuracy of ``{V > 0}``) and Claim 3 (RAS success of
   ``pi_RAS`` vs the RA policy), under the learned disturbance and under random bang-bang ones.
 """
@@ -59,12 +59,18 @@ def nets_device(nets: StageNetworks) -> torch.device:
 
 
 def balanced_accuracy(pred: torch.Tensor, outcome: torch.Tensor) -> float:
-    """Mean of the recalls of both outcome classes (a class absent from the sample counts 1)."""
-    recalls = []
-    for cls in (True, False):
-        m = outcome == cls
-        recalls.append(float((pred[m] == cls).float().mean()) if m.any() else 1.0)
-    return sum(recalls) / 2
+    """Mean of the recalls of the outcome classes present in the sample."""
+    recalls = [
+        float((pred[outcome == cls] == cls).float().mean()) for cls in (True, False) if (outcome == cls).any()
+    ]
+    return sum(recalls) / len(recalls)
+
+
+def net_verified_fraction(pred: torch.Tensor, outcome: torch.Tensor) -> float:
+    """``(TP - FP) / n``: the share of sampled states the learned set claims correctly, minus the
+    share it claims wrongly. 0 for an empty set; unlike the balanced accuracy, it cannot be
+    maximised by an empty set while the policy still fails everywhere."""
+    return float(((pred & outcome).float().sum() - (pred & ~outcome).float().sum()) / len(pred))
 
 
 # ----------------------------------------------------------------- per-stage set quality
@@ -131,10 +137,10 @@ class SetEvaluator:
         else:
             outcome = (ras_task_success if self.stage == "V" else reached_target)(p, states)
         pred = self.predicted(nets, x0)
-        acc = balanced_accuracy(pred, outcome)
         return {
-            "score": acc,
-            f"{name}_balanced_accuracy": acc,
+            "score": net_verified_fraction(pred, outcome),
+            f"{name}_balanced_accuracy": balanced_accuracy(pred, outcome),
+            f"{name}_precision": float(outcome[pred].float().mean()) if pred.any() else 0.0,
             f"{name}_predicted_fraction": float(pred.float().mean()),
         }
 

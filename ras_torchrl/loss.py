@@ -114,7 +114,7 @@ class MaxMinDDPGLoss(LossModule):
     def loss_critic(self, td: TensorDictBase) -> tuple[torch.Tensor, dict]:
         with torch.no_grad():
             avoid, reach = self.rule(td)
-            target = bellman_target(avoid, reach, self.next_value(td), self.gamma, self.rule.margin_form)
+            target = bellman_target(avoid, reach, self.next_value(td), self.gamma, self.rule.undiscounted)
         pred = self.value(td)
         loss = (pred - target).pow(2).mean()
         return loss, {"value_mean": pred.detach().mean(), "target_mean": target.mean()}

@@ -40,8 +40,6 @@ def validate(cfg: DictConfig) -> None:
         raise ValueError(f"unknown activation {algo.network.activation!r}; valid: {', '.join(ACTIVATIONS)}")
     if not 0.0 < algo.gamma < 1.0:
         raise ValueError(f"algo.gamma must be in (0, 1), got {algo.gamma}")
-    if algo.hg_threshold < 0:
-        raise ValueError(f"algo.hg_threshold must be >= 0, got {algo.hg_threshold}")
     for key in ("num_envs", "frames_per_batch", "updates_per_batch"):
         if algo.collector[key] < 1:
             raise ValueError(f"algo.collector.{key} must be >= 1, got {algo.collector[key]}")

@@ -10,14 +10,23 @@ with, per stage,
     V  (RAS value, eq. vValue):           avoid = l,                 reach = H_g (eq. Def_Hg)
     RA (LCRL reach-avoid baseline):       avoid = l,                 reach = g
 
-and ``disc(q) = gamma * q``, except that stage H is learned in *margin form*: ``disc(q) = q`` for
-``q >= 0``. Its fixed point ``H_margin`` equals the paper's ``H`` outside the kernel AS and is the
-worst-case margin ``min_t gbar(x_t)`` (> 0) inside it, so ``H = min(H_margin, 0)`` exactly (the
-``min(., 0)`` commutes with the monotone ``max_u min_d``). The paper's ``H`` is identically 0 on
-AS, so a learned ``H`` classifies by the sign of a noisy zero; ``H_margin`` is Lipschitz across
-the boundary and separates the set from its complement by a margin. The margin form has several
-fixed points (the paper's ``H`` is one); the greatest one is the right one, so stage-H critics
-start above it (see ``networks.StageNetworks``, ``init_value``).
+and ``disc(q) = gamma * q`` in the paper. We learn every stage in *margin form*: the discount
+applies on one side of 0 only, which keeps the zero level set (the set a stage computes) and
+gives the values on the other side a margin instead of a plateau at 0:
+
+- stage H: ``disc(q) = q`` for ``q >= 0``. The fixed point ``H_margin`` equals the paper's ``H``
+  outside the kernel AS and is the worst-case margin ``min_t gbar(x_t) > 0`` inside it, so
+  ``H = min(H_margin, 0)`` exactly (``min(., 0)`` commutes with the monotone ``max_u min_d``).
+  The paper's ``H`` is identically 0 on AS: a learned ``H`` would classify by the sign of a
+  noisy zero.
+- stages V and RA: ``disc(q) = q`` for ``q < 0``. Positive values (reaching the target after
+  ``t`` steps) keep their ``gamma^t``; a state that stays safe forever without reaching gets the
+  closest approach ``sup_t H_g(x_t) < 0`` instead of the paper's ``gamma^t H_g(x_t) -> 0^-``, a
+  plateau at 0 that covers every such state. ``{V > 0}`` is unchanged.
+
+The margin forms have several fixed points; the right one is the greatest for H and the least
+for V and RA, so critics start above (H) or below (V, RA) every value and iterate towards it
+(see ``TargetRule.initial_bound``).
 """
 
 from __future__ import annotations
@@ -36,13 +45,17 @@ def bellman_target(
     reach: torch.Tensor,
     next_value: torch.Tensor,
     gamma: float,
-    margin_form: bool = False,
-):
-    """``min(avoid, max(reach, disc(next_value)))``, ``disc`` leaving positive values undiscounted
-    in margin form."""
+    undiscounted: str | None = None,
+) -> torch.Tensor:
+    """``min(avoid, max(reach, disc(next_value)))``; ``undiscounted`` (``"positive"``,
+    ``"negative"`` or ``None``) is the side of 0 that ``disc`` leaves as it is (margin form)."""
     disc = gamma * next_value
-    if margin_form:
+    if undiscounted == "positive":
         disc = torch.where(next_value >= 0, next_value, disc)
+    elif undiscounted == "negative":
+        disc = torch.where(next_value < 0, next_value, disc)
+    elif undiscounted is not None:
+        raise ValueError(f"undiscounted must be 'positive', 'negative' or None, got {undiscounted!r}")
     return torch.minimum(avoid, torch.maximum(reach, disc))
 
 
@@ -72,11 +85,20 @@ class TargetRule(nn.Module):
         if (stage == "V") != (h_value is not None):
             raise ValueError("stage V needs the frozen stage-H value h_value, and only stage V takes one")
         self.stage = stage
-        self.margin_form = stage == "H"
+        #: margin form: the side of 0 left undiscounted (see the module docstring)
+        self.undiscounted = "positive" if stage == "H" else "negative"
         self.h_value = h_value
         self.hg_threshold = float(hg_threshold)
         if h_value is not None:
             h_value.requires_grad_(False)
+
+    def initial_bound(self, problem, n: int = 100_000) -> float:
+        """A constant above (H) or below (V, RA) the margin-form fixed point, to start the critic:
+        ``max gbar`` for H; ``min(min l, min g)`` for V and RA (``H_g >= min(H, g) >= min(gbar, g)``)."""
+        x = problem.sample(n, generator=torch.Generator().manual_seed(0))
+        if self.stage == "H":
+            return float(problem.gbar(x).max())
+        return float(torch.minimum(problem.safety_margin(x), problem.target_margin(x)).min())
 
     def forward(self, td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
         g = td.get(TARGET_MARGIN)

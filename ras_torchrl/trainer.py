@@ -64,7 +64,7 @@ class StageTrainer:
         self.stage_cfg = cfg.stages[stage]
         torch.manual_seed(seed)
         rule = TargetRule(stage, h_value, cfg.hg_threshold)
-        self.nets = StageNetworks(problem, {"critic": cfg.critic, **cfg.network}, self._init_value(rule))
+        self.nets = StageNetworks(problem, {"critic": cfg.critic, **cfg.network}, rule.initial_bound(problem))
         self.nets.to(self.device)
         self.loss = MaxMinDDPGLoss(
             self.nets.control, self.nets.disturbance, self.nets.critic, rule, problem, cfg.critic, cfg.gamma
@@ -93,13 +93,6 @@ class StageTrainer:
         self.best_metrics: dict = {}
         if resume and stage_checkpoint_path(self.run_dir, stage).is_file():
             self._restore(load_checkpoint(stage_checkpoint_path(self.run_dir, stage), problem.name, stage))
-
-    def _init_value(self, rule: TargetRule) -> float:
-        """Margin form (stage H) starts above its greatest fixed point: ``max gbar`` over the box."""
-        if not rule.margin_form:
-            return 0.0
-        x = self.problem.sample(100_000, generator=torch.Generator().manual_seed(0))
-        return float(self.problem.gbar(x).max())
 
     # ----------------------------------------------------------------- checkpoints
     def _payload(self) -> dict:

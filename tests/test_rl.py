@@ -79,13 +79,18 @@ def test_bellman_target_rules_on_hand_made_batch():
         TargetRule("X")
 
 
-def test_margin_form_keeps_positive_values_undiscounted():
+def test_margin_forms_leave_one_side_undiscounted():
     avoid = torch.tensor([0.8, 0.8, -0.3, 0.8])
     nxt = torch.tensor([0.5, -0.5, 0.5, 0.9])
     reach = torch.full_like(avoid, -torch.inf)
-    y = bellman_target(avoid, reach, nxt, 0.9, margin_form=True)
+    y = bellman_target(avoid, reach, nxt, 0.9, undiscounted="positive")
     torch.testing.assert_close(y, torch.tensor([0.5, -0.45, -0.3, 0.8]))
-    assert TargetRule("H").margin_form and not TargetRule("RA").margin_form
+    y = bellman_target(avoid, reach, nxt, 0.9, undiscounted="negative")
+    torch.testing.assert_close(y, torch.tensor([0.45, -0.5, -0.3, 0.8]))
+    assert TargetRule("H").undiscounted == "positive" and TargetRule("RA").undiscounted == "negative"
+    p = get_problem("double_integrator")
+    assert TargetRule("H").initial_bound(p) == pytest.approx(1.0, abs=1e-3)  # max gbar = max g
+    assert TargetRule("RA").initial_bound(p) == pytest.approx(-4.0, abs=1e-3)  # min g at |x1| = 5
 
 
 def test_hg_sign_convention():
@@ -107,7 +112,7 @@ def test_critic_loss_fits_the_bellman_target(critic):
     td = batch(p, x, u=p.sample_low.new_ones(256, 1), d=-p.sample_low.new_ones(256, 1))
     with torch.no_grad():
         a, r = loss.rule(td)
-        target = bellman_target(a, r, loss.next_value(td), 0.95)  # fixed: target nets are not updated
+        target = bellman_target(a, r, loss.next_value(td), 0.95, loss.rule.undiscounted)  # target nets fixed
     opt = torch.optim.Adam(nets.critic.parameters(), lr=3e-3)
     first = None
     for _ in range(300):

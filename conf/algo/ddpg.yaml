@@ -5,7 +5,8 @@ name: ddpg
 critic: value
 gamma: 0.95
 # stage H learns the margin form of H (positive inside the kernel, see ras_torchrl/targets.py):
-# x is in AS iff H_margin(x) >= -hg_threshold; the same test gives H_g in stage V and the switch
+# x is in AS iff H_margin(x) >= -hg_threshold; the same test gives H_g in stage V and the switch.
+# A negative value keeps a margin from the learned kernel's boundary (a conservative AS).
 hg_threshold: 0.0
 network:
   actor_hidden: [128, 128]

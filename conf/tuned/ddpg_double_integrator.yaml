@@ -6,5 +6,5 @@ algo:
     critic_hidden: [128, 128, 128]
   stages:
     H: {updates: 6000, tau: 0.02}
-    V: {updates: 6000, tau: 0.05}
+    V: {updates: 8000, tau: 0.05}
     RA: {updates: 5000, tau: 0.05}
