@@ -76,9 +76,16 @@ class TargetRule(nn.Module):
         stage: ``"H"``, ``"V"`` or ``"RA"``.
         h_value: stage V only: frozen stage-H value ``x -> H(x)`` (batched, no gradient).
         hg_threshold: stage V only: kernel membership threshold of :func:`transform_hg`.
+        reach_margin_form: stages V and RA: margin form (default) or the paper's discount.
     """
 
-    def __init__(self, stage: str, h_value: nn.Module | None = None, hg_threshold: float = 0.0):
+    def __init__(
+        self,
+        stage: str,
+        h_value: nn.Module | None = None,
+        hg_threshold: float = 0.0,
+        reach_margin_form: bool = True,
+    ):
         super().__init__()
         if stage not in STAGES:
             raise ValueError(f"unknown stage {stage!r}; valid: {', '.join(STAGES)}")
@@ -86,7 +93,7 @@ class TargetRule(nn.Module):
             raise ValueError("stage V needs the frozen stage-H value h_value, and only stage V takes one")
         self.stage = stage
         #: margin form: the side of 0 left undiscounted (see the module docstring)
-        self.undiscounted = "positive" if stage == "H" else "negative"
+        self.undiscounted = "positive" if stage == "H" else ("negative" if reach_margin_form else None)
         self.h_value = h_value
         self.hg_threshold = float(hg_threshold)
         if h_value is not None:
@@ -95,6 +102,8 @@ class TargetRule(nn.Module):
     def initial_bound(self, problem, n: int = 100_000) -> float:
         """A constant above (H) or below (V, RA) the margin-form fixed point, to start the critic:
         ``max gbar`` for H; ``min(min l, min g)`` for V and RA (``H_g >= min(H, g) >= min(gbar, g)``)."""
+        if self.undiscounted is None:  # the paper's discounted V: unique fixed point, start at 0
+            return 0.0
         x = problem.sample(n, generator=torch.Generator().manual_seed(0))
         if self.stage == "H":
             return float(problem.gbar(x).max())

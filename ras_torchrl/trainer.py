@@ -63,7 +63,7 @@ class StageTrainer:
         self.provenance = dict(provenance or {})
         self.stage_cfg = cfg.stages[stage]
         torch.manual_seed(seed)
-        rule = TargetRule(stage, h_value, cfg.hg_threshold)
+        rule = TargetRule(stage, h_value, cfg.hg_threshold, cfg.reach_margin_form)
         self.nets = StageNetworks(problem, {"critic": cfg.critic, **cfg.network}, rule.initial_bound(problem))
         self.nets.to(self.device)
         self.loss = MaxMinDDPGLoss(

@@ -8,6 +8,9 @@ gamma: 0.95
 # x is in AS iff H_margin(x) >= -hg_threshold; the same test gives H_g in stage V and the switch.
 # A negative value keeps a margin from the learned kernel's boundary (a conservative AS).
 hg_threshold: 0.0
+# stages V and RA in margin form (values below 0 undiscounted: a state that never reaches gets its
+# closest approach instead of 0-); false: the paper's discounted V (see ras_torchrl/targets.py)
+reach_margin_form: true
 network:
   actor_hidden: [128, 128]
   critic_hidden: [256, 256, 256]

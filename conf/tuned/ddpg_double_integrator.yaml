@@ -1,10 +1,12 @@
 # @package _global_
-# Double integrator, CPU default (stage=all within 10 minutes on 2 cores; see README).
+# Double integrator, CPU default (stage=all within 10 minutes on 2 cores; see README). Here every
+# state outside the RAS set fails, so the paper's discounted V has no plateau at 0 and learns best.
 algo:
+  reach_margin_form: false
   network:
     actor_hidden: [64, 64]
     critic_hidden: [128, 128, 128]
   stages:
     H: {updates: 6000, tau: 0.02}
-    V: {updates: 8000, tau: 0.05}
+    V: {updates: 6000, tau: 0.05}
     RA: {updates: 5000, tau: 0.05}

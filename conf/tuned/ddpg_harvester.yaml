@@ -1,7 +1,7 @@
 # @package _global_
-# Harvester, CPU default (stage=all within 60 minutes on 2 cores; see README).
+# Harvester, CPU default: about 35 minutes of training on 2 cores (see README).
 algo:
   stages:
-    H: {updates: 20000, tau: 0.01}
-    V: {updates: 20000, tau: 0.02}
-    RA: {updates: 10000, tau: 0.02}
+    H: {updates: 14000, tau: 0.01}
+    V: {updates: 8000, tau: 0.02}
+    RA: {updates: 5000, tau: 0.02}
