@@ -21,6 +21,7 @@ from .evaluate import SetEvaluator, evaluate_claims
 from .figures import learned_sets_figure
 from .logger import WANDB_MODES, make_logger
 from .networks import ACTIVATIONS, CRITICS
+from .policy import SwitchingPolicy
 from .targets import transform_hg
 from .trainer import StageTrainer
 
@@ -193,10 +194,8 @@ class Pipeline:
     def write_figure(self, h_nets, v_nets, ra_nets, hg_threshold: float) -> None:
         """``sets.png``: the learned sets on the slice ``env.slice`` (with the grid sets in 2-D)."""
         p = self.problem
-        sets = {
-            "AS": lambda x: transform_hg(h_nets.value()(x).squeeze(-1), p.target_margin(x), hg_threshold) > 0
-        }
-        sets["RAS"] = lambda x: v_nets.value()(x).squeeze(-1) > 0
+        pi_ras = SwitchingPolicy(p, h_nets, v_nets, hg_threshold)  # its H_g is the one the switch uses
+        sets = {"AS": lambda x: pi_ras.hg(x) > 0, "RAS": lambda x: v_nets.value()(x).squeeze(-1) > 0}
         if ra_nets is not None:
             sets["RA"] = lambda x: ra_nets.value()(x).squeeze(-1) > 0
         reference = None
