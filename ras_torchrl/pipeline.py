@@ -50,6 +50,8 @@ def validate(cfg: DictConfig) -> None:
             raise ValueError(
                 f"algo.stages.{stage}: need updates >= 1, episode_steps >= 1, target_fraction in [0, 1]"
             )
+        if s.get("gamma") is not None and not 0.0 < s.gamma < 1.0:
+            raise ValueError(f"algo.stages.{stage}.gamma must be in (0, 1) or null, got {s.gamma}")
         if not 0.0 < s.tau <= 1.0:
             raise ValueError(f"algo.stages.{stage}.tau must be in (0, 1], got {s.tau}")
         if not 1 <= s.batch_size <= algo.replay_buffer.size:

@@ -62,12 +62,14 @@ class StageTrainer:
         self.evaluator, self.logger = evaluator, logger
         self.provenance = dict(provenance or {})
         self.stage_cfg = cfg.stages[stage]
+        #: the stage's discount (``stages.<stage>.gamma``, else ``algo.gamma``)
+        self.gamma = float(self.stage_cfg.get("gamma") or cfg.gamma)
         torch.manual_seed(seed)
         rule = TargetRule(stage, h_value, cfg.hg_threshold, cfg.reach_margin_form)
         self.nets = StageNetworks(problem, {"critic": cfg.critic, **cfg.network}, rule.initial_bound(problem))
         self.nets.to(self.device)
         self.loss = MaxMinDDPGLoss(
-            self.nets.control, self.nets.disturbance, self.nets.critic, rule, problem, cfg.critic, cfg.gamma
+            self.nets.control, self.nets.disturbance, self.nets.critic, rule, problem, cfg.critic, self.gamma
         ).to(self.device)
         self.target_updater = SoftUpdate(self.loss, tau=self.stage_cfg.tau)
         opt = cfg.optim
@@ -110,6 +112,7 @@ class StageTrainer:
             "best_metrics": self.best_metrics,
             "rng": {"torch": torch.get_rng_state(), "env": self.env.rng.get_state()},
             "hg_threshold": float(self.cfg.hg_threshold),
+            "gamma": self.gamma,
             "provenance": self.provenance,
         }
 

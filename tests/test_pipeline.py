@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -63,7 +64,7 @@ def run(args, cwd=ROOT, check=True, **kw):
 
 
 def test_stage_all_writes_checkpoints_metrics_and_grid_values(tmp_path):
-    run([*TINY, "stage=all", f"hydra.run.dir={tmp_path}"])
+    run([*TINY, "stage=all", "algo.stages.V.gamma=0.99", f"hydra.run.dir={tmp_path}"])
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     for key in (
         "ras_accuracy",
@@ -86,6 +87,7 @@ def test_stage_all_writes_checkpoints_metrics_and_grid_values(tmp_path):
                 tmp_path / "checkpoints" / f"{stage}_{which}.pt", "double_integrator", stage
             )
             assert set(ckpt["networks"]) and ckpt["network_config"]["critic"] == "value"
+            assert ckpt["gamma"] == (0.99 if stage == "V" else 0.95)  # per-stage discount
     values = np.load(tmp_path / "values.npz")
     assert values["H"].shape == values["V"].shape == (41, 41)
     in_target = np.abs(values["axis_0"])[:, None] < 1
@@ -207,20 +209,41 @@ def test_wandb_logger_runs_offline(tmp_path):
     assert list((tmp_path / "wandb").glob("offline-run-*")), "wandb should have written an offline run"
 
 
+def compose(overrides):
+    """The config ``python -m ras_torchrl <overrides>`` would run, without starting a process."""
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        return hydra_compose("config", overrides=overrides)
+
+
 @pytest.mark.parametrize(
     "override, message",
     [
-        ("stage=X", "unknown stage 'X'"),
         ("+env.overrides.gravity=1", "valid constants"),
         ("algo.critic=mlp", "unknown critic 'mlp'"),
         ("device=cuda", "CUDA is not available"),
         ("algo.gamma=1.5", "gamma must be in (0, 1)"),
+        ("algo.stages.V.gamma=1.0", "algo.stages.V.gamma must be in (0, 1)"),
+        ("algo.stages.H.tau=0", "algo.stages.H.tau must be in (0, 1]"),
         ("algo.network.activation=gelu", "unknown activation 'gelu'"),
         ("logger=wandb logger.mode=sometimes", "logger.mode must be one of"),
     ],
 )
-def test_bad_configs_fail_with_clear_messages(tmp_path, override, message):
+def test_bad_configs_fail_with_clear_messages(override, message):
     if override == "device=cuda" and torch.cuda.is_available():
         pytest.skip("CUDA is available here")
-    proc = run([*TINY, *override.split(), f"hydra.run.dir={tmp_path}"], check=False)
-    assert proc.returncode != 0 and message in proc.stderr, proc.stderr[-2000:]
+    from omegaconf import OmegaConf
+
+    from ras_torchrl.pipeline import validate
+
+    cfg = compose(override.split())
+    with pytest.raises(ValueError, match=re.escape(message)):
+        validate(cfg)
+        get_problem(cfg.env.name, **OmegaConf.to_container(cfg.env.overrides))
+
+
+def test_bad_config_on_the_command_line_exits_with_the_message(tmp_path):
+    proc = run([*TINY, "stage=X", f"hydra.run.dir={tmp_path}"], check=False)
+    assert proc.returncode != 0 and "unknown stage 'X'" in proc.stderr, proc.stderr[-2000:]

@@ -29,23 +29,27 @@ collector:
 replay_buffer:
   size: 500000
 # per stage: gradient updates, batch size, soft-update rate of the target networks, episode length
-# (paper: H trains best on episodes twice as long as V's), and the fraction of resets drawn inside
-# the target set T
+# (paper: H trains best on episodes twice as long as V's), the fraction of resets drawn inside
+# the target set T, and the discount (null: algo.gamma; the sets {H >= 0}, {V > 0} do not depend
+# on it, but a reach value gamma^t g(x_t) must stay above the critic's noise for slow reaches)
 stages:
   H:
     updates: 6000
+    gamma: null
     batch_size: 1024
     tau: 0.005
     episode_steps: 100
     target_fraction: 0.5
   V:
     updates: 6000
+    gamma: null
     batch_size: 1024
     tau: 0.005
     episode_steps: 50
     target_fraction: 0.1
   RA:
     updates: 6000
+    gamma: null
     batch_size: 1024
     tau: 0.005
     episode_steps: 50
