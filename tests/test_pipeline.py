@@ -19,7 +19,8 @@ from ras_torchrl.checkpoint import load_checkpoint
 from ras_torchrl.policy import SwitchingPolicy, make_switching_module
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = [
+TINY = [  # experiment=quick, smaller still
+    "experiment=quick",
     "env=double_integrator",
     "logger=none",
     "threads=1",
@@ -27,7 +28,6 @@ TINY = [
     "algo.network.critic_hidden=[32,32]",
     "algo.collector.num_envs=32",
     "algo.collector.frames_per_batch=256",
-    "algo.collector.updates_per_batch=8",
     "algo.collector.init_random_frames=512",
     "algo.stages.H.batch_size=128",
     "algo.stages.V.batch_size=128",
@@ -101,6 +101,17 @@ def test_stage_all_writes_checkpoints_metrics_and_grid_values(tmp_path):
     td = make_switching_module(pi)(env.reset())
     assert td["control", "action"].shape == (8, 1, 1)
     assert (td["control", "action"].abs() <= 3).all()
+
+
+def test_stage_all_without_a_grid_reference_on_vtol(tmp_path):
+    """18-D: set quality from rollouts while training, no grid files."""
+    run([*TINY, "env=vtol", "stage=all", f"hydra.run.dir={tmp_path}"])
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert 0 <= metrics["ras_accuracy"] <= 1
+    # a tiny model may learn an empty RAS set: no inside starts, no Claim 3 rates (None)
+    assert metrics["eval_n_inside"] > 0 or metrics["ra_reach_rate"] is None
+    assert "as_predicted_fraction" in metrics and "as_iou_vs_grid" not in metrics
+    assert not (tmp_path / "values.npz").exists() and (tmp_path / "sets.png").is_file()
 
 
 def test_stage_v_needs_a_matching_h_checkpoint(tmp_path):
