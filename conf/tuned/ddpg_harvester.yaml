@@ -1,7 +1,9 @@
 # @package _global_
-# Harvester, CPU default: about 35 minutes of training on 2 cores (see README).
+# Harvester, CPU default: about 35 minutes of training on 2 cores (see README). V and RA use
+# gamma 0.97: reaches of 50+ steps keep a value gamma^t g above the critic's noise (0.95: the
+# learned RAS set misses them; 0.99: the critic overestimates and pi_V fails).
 algo:
   stages:
     H: {updates: 14000, tau: 0.01}
-    V: {updates: 8000, tau: 0.02}
-    RA: {updates: 5000, tau: 0.02}
+    V: {updates: 10000, tau: 0.02, gamma: 0.97}
+    RA: {updates: 5000, tau: 0.02, gamma: 0.97}
