@@ -109,7 +109,10 @@ def test_stage_all_without_a_grid_reference_on_vtol(tmp_path):
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert 0 <= metrics["ras_accuracy"] <= 1
     # a tiny model may learn an empty RAS set: no inside starts, no Claim 3 rates (None)
-    assert metrics["eval_n_inside"] > 0 or metrics["ra_reach_rate"] is None
+    if metrics["eval_n_inside"] == 0:
+        assert metrics["ra_reach_rate"] is None and metrics["ras_success_rate"] is None
+    else:
+        assert 0 <= metrics["ra_reach_rate"] <= 1 and 0 <= metrics["ras_success_rate"] <= 1
     assert "as_predicted_fraction" in metrics and "as_iou_vs_grid" not in metrics
     assert not (tmp_path / "values.npz").exists() and (tmp_path / "sets.png").is_file()
 

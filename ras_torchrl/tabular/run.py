@@ -6,12 +6,12 @@ documented in ``conf/algo/tabular.yaml``.
 
 from __future__ import annotations
 
-import json
 import pathlib
 
 import numpy as np
 import torch
 
+from ..checkpoint import write_json
 from ..rollout import ras_task_success, rollout
 from . import figures, policies
 from .solver import solve_from_config
@@ -85,5 +85,5 @@ def run(problem, cfg, run_dir: pathlib.Path) -> dict:
         **{f"axis_{i}": a.cpu().numpy() for i, a in enumerate(solution.grid.axes)},
         **{k: v.cpu().numpy() for k, v in grids.items()},
     )
-    (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    write_json(run_dir / "metrics.json", metrics)
     return metrics
