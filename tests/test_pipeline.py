@@ -117,6 +117,34 @@ def test_stage_all_without_a_grid_reference_on_vtol(tmp_path):
     assert not (tmp_path / "values.npz").exists() and (tmp_path / "sets.png").is_file()
 
 
+def test_tabular_algo_through_hydra(tmp_path):
+    """``algo=tabular``: the grid solution of the double integrator, its files and Claim 1's order."""
+    run(
+        [
+            "algo=tabular",
+            "env=double_integrator",
+            "algo.resolution=41",
+            "algo.progress=false",
+            "threads=1",
+            f"hydra.run.dir={tmp_path}",
+        ]
+    )
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert all(m["converged"].values()) and m["resolution"] == [41, 41]
+    # AS inside T, RAS ⊇ AS, RA ⊇ RAS (in theory RAS ⊆ RA), all within the safe set
+    assert 0 < m["as_volume"] <= m["target_volume"]
+    assert m["as_volume"] <= m["ras_volume"] <= m["ra_volume"] <= m["safe_volume"]
+    # a coarse grid, close to the exact polygons of the continuous-time problem
+    assert abs(m["as_volume"] - m["oracle_as_volume"]) < 0.25 * m["oracle_as_volume"]
+    assert abs(m["ras_volume"] - m["oracle_ras_volume"]) < 0.1 * m["oracle_ras_volume"]
+    assert m["clbf_inside_ras"] and m["clbf_volume"] < m["ras_volume"]
+    assert m["trajectory"]["ras_task_success"]
+    values = np.load(tmp_path / "values.npz")
+    assert values["V"].shape == (41, 41) and np.isfinite(values["V"]).all()
+    for png in ("values_H_Hg.png", "ras_set.png", "ra_vs_ras.png"):
+        assert (tmp_path / png).stat().st_size > 0
+
+
 def test_stage_v_needs_a_matching_h_checkpoint(tmp_path):
     proc = run([*TINY, "stage=V", f"hydra.run.dir={tmp_path / 'v'}"], check=False)
     assert proc.returncode != 0 and "needs a trained stage H" in proc.stderr
