@@ -73,10 +73,11 @@ class StageTrainer:
         ).to(self.device)
         self.target_updater = SoftUpdate(self.loss, tau=self.stage_cfg.tau)
         opt = cfg.optim
+        # fused Adam: one kernel per step instead of one per parameter (faster on CPU and CUDA)
         self.optimizers = {
-            "critic": torch.optim.Adam(self.nets.critic.parameters(), lr=opt.critic_lr),
-            "control": torch.optim.Adam(self.nets.control.parameters(), lr=opt.actor_lr),
-            "disturbance": torch.optim.Adam(self.nets.disturbance.parameters(), lr=opt.actor_lr),
+            "critic": torch.optim.Adam(self.nets.critic.parameters(), lr=opt.critic_lr, fused=True),
+            "control": torch.optim.Adam(self.nets.control.parameters(), lr=opt.actor_lr, fused=True),
+            "disturbance": torch.optim.Adam(self.nets.disturbance.parameters(), lr=opt.actor_lr, fused=True),
         }
         col = cfg.collector
         self.env = make_env(
@@ -146,7 +147,7 @@ class StageTrainer:
         if self.cfg.optim.max_grad_norm:
             for k in opt_names:
                 params = [p for g in self.optimizers[k].param_groups for p in g["params"]]
-                torch.nn.utils.clip_grad_norm_(params, self.cfg.optim.max_grad_norm)
+                torch.nn.utils.clip_grad_norm_(params, self.cfg.optim.max_grad_norm, foreach=True)
         for k in opt_names:
             self.optimizers[k].step()
 
