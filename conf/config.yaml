@@ -34,6 +34,11 @@ eval:
   n_inside: 1000
   n_outside: 1000
   steps: 500
+  # adversaries besides the learned stage-V disturbance (the paper's); figures get their name as
+  # suffix: bang_bang (a random vertex of the box every step), worst_case (every step, the sampled
+  # disturbance that minimises the learned value of the next state; see ras_torchrl/evaluate.py)
+  adversaries: [bang_bang, worst_case]
+  worst_case_samples: 4  # uniform draws per step, besides the box's vertices and the learned actions
   # set quality during training (picks the best checkpoint): rollouts when there is no grid
   train_states: 1000
   train_steps: 200

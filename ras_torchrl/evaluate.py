@@ -4,7 +4,8 @@
   IoU with the tabular sets on 2-D problems, otherwise the net verified fraction of the predicted
   set against batched rollouts (states it claims correctly minus states it claims wrongly).
 - :func:`evaluate_claims`: Claim 2 (set accuracy of ``{V > 0}``) and Claim 3 (RAS success of
-  ``pi_RAS`` vs the RA policy), under the learned disturbance and under random bang-bang ones.
+  ``pi_RAS`` vs the RA policy), under the learned disturbance and under stronger adversaries
+  (random bang-bang, sampled one-step worst case).
 """
 
 from __future__ import annotations
@@ -27,6 +28,11 @@ Policy = Callable[[torch.Tensor], torch.Tensor]
 
 
 # ----------------------------------------------------------------- adversaries and sampling
+#: adversaries of the evaluation besides the learned stage-V disturbance (``eval.adversaries``):
+#: random vertices of the box, and the one-step worst case against the learned values
+ADVERSARIES = ("bang_bang", "worst_case")
+
+
 def bang_bang(problem: Problem, generator: torch.Generator) -> Policy:
     """A random vertex of the disturbance box at every step and state."""
     low, high = problem.disturbance_low, problem.disturbance_high
@@ -35,6 +41,40 @@ def bang_bang(problem: Problem, generator: torch.Generator) -> Policy:
         shape = (*x.shape[:-1], problem.disturbance_dim)
         pick = (torch.rand(shape, generator=generator) < 0.5).to(x.device)
         return torch.where(pick, high.to(x), low.to(x))
+
+    return policy
+
+
+def disturbance_vertices(problem: Problem) -> torch.Tensor:
+    """The ``2^m_d`` corners of the disturbance box, shape ``(2^m_d, m_d)``."""
+    pairs = [torch.stack((lo, hi)) for lo, hi in zip(problem.disturbance_low, problem.disturbance_high)]
+    return torch.cartesian_prod(*pairs).reshape(-1, problem.disturbance_dim)
+
+
+def sampled_worst_case(
+    problem: Problem,
+    control: Policy,
+    value: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+    learned: list[Policy],
+    generator: torch.Generator,
+    n_random: int = 4,
+) -> Policy:
+    """A one-step worst case over sampled disturbances: at each state the candidate ``d`` that
+    minimises ``value(x, f(x, u, d))``, with ``u = control(x)`` (the disturbance sees the control,
+    game order ``max_u min_d``). Candidates: the box's vertices, the ``learned`` policies' actions
+    and ``n_random`` uniform draws. ``value(x [B, n], x_next [K, B, n]) -> [K, B]``."""
+    vertices = disturbance_vertices(problem)
+    low, high = problem.disturbance_low, problem.disturbance_high
+
+    def policy(x: torch.Tensor) -> torch.Tensor:
+        b, m = x.shape[0], problem.disturbance_dim
+        candidates = [vertices.to(x)[:, None].expand(-1, b, -1), *(pi(x)[None] for pi in learned)]
+        if n_random:
+            r = torch.rand(n_random, b, m, generator=generator).to(x)
+            candidates.append(low.to(x) + r * (high - low).to(x))
+        d = torch.cat(candidates)  # [K, B, m_d]
+        worst = value(x, problem.step(x, control(x), d)).argmin(0)  # [B]
+        return d[worst, torch.arange(b, device=x.device)]
 
     return policy
 
@@ -156,11 +196,14 @@ def evaluate_claims(
     n_outside: int = 1000,
     steps: int = 500,
     seed: int = 0,
+    adversaries: tuple[str, ...] = ("bang_bang", "worst_case"),
+    worst_case_samples: int = 4,
 ) -> dict:
     """Claim 2 (accuracy of ``{V > 0}``) and Claim 3 (success of ``pi_RAS`` vs RA), PROBLEMS.md.
 
     The adversary is the learned stage-V disturbance policy (as the paper); the same figures
-    under random bang-bang disturbances are reported with the suffix ``_bang_bang``.
+    under the other ``adversaries`` (see :data:`ADVERSARIES`) get the adversary's name as suffix,
+    e.g. ``ras_accuracy_worst_case``. Each policy, ``pi_RAS`` or RA, meets the same adversary rule.
     """
     gen = torch.Generator().manual_seed(seed)
     v = v_nets.value()
@@ -174,15 +217,33 @@ def evaluate_claims(
         log.warning("the learned RAS set is (nearly) empty: %d of %d starts found inside it", n_in, n_inside)
     rate = lambda ok: float(ok.float().mean()) if ok.numel() else None  # noqa: E731
     pi_ras = SwitchingPolicy(problem, h_nets, v_nets, hg_threshold)
-    adversaries = {"": v_nets.disturbance_policy, "_bang_bang": bang_bang(problem, gen)}
-    for suffix, dist in adversaries.items():
-        success = ras_task_success(problem, rollout(problem, torch.cat((x_in, x_out)), pi_ras, dist, steps))
-        pred = torch.arange(n_in + n_out) < n_in
+
+    def ras_value(x: torch.Tensor, x_next: torch.Tensor) -> torch.Tensor:
+        """The value ``pi_RAS`` follows from ``x``: H where ``x`` is in the learned kernel, else V."""
+        in_kernel = pi_ras.hg(x) > 0
+        return torch.where(in_kernel, pi_ras.h_value(x_next).squeeze(-1), v(x_next).squeeze(-1))
+
+    learned = [v_nets.disturbance_policy, h_nets.disturbance_policy]
+    make_adversary = {  # control policy -> disturbance policy
+        "": lambda control: v_nets.disturbance_policy,
+        "_bang_bang": lambda control: bang_bang(problem, gen),
+        "_worst_case": lambda control: sampled_worst_case(
+            problem, control, ras_value, learned, gen, worst_case_samples
+        ),
+    }
+    unknown = set(adversaries) - set(ADVERSARIES)
+    if unknown:
+        raise ValueError(f"unknown adversaries {sorted(unknown)}; valid: {', '.join(ADVERSARIES)}")
+    for suffix in ("", *(f"_{a}" for a in adversaries)):
+        states = rollout(problem, torch.cat((x_in, x_out)), pi_ras, make_adversary[suffix](pi_ras), steps)
+        success = ras_task_success(problem, states)
+        pred = torch.arange(n_in + n_out, device=success.device) < n_in
         out[f"ras_accuracy{suffix}"] = rate(success == pred)
         out[f"ras_success_rate{suffix}"] = rate(success[:n_in])
         out[f"ras_outside_failure_rate{suffix}"] = rate(~success[n_in:])
         if ra_nets is not None:
-            states = rollout(problem, x_in, ra_nets.control_policy, dist, steps)
+            pi_ra = ra_nets.control_policy
+            states = rollout(problem, x_in, pi_ra, make_adversary[suffix](pi_ra), steps)
             out[f"ra_success_rate{suffix}"] = rate(ras_task_success(problem, states))
             out[f"ra_reach_rate{suffix}"] = rate(reached_target(problem, states))
     return out

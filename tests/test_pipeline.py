@@ -77,6 +77,8 @@ def test_stage_all_writes_checkpoints_metrics_and_grid_values(tmp_path):
         "as_iou_vs_grid",
         "ras_iou_vs_grid",
         "ras_accuracy_bang_bang",
+        "ras_accuracy_worst_case",
+        "ra_success_rate_worst_case",
     ):
         assert key in metrics, key
         assert metrics[key] is None or 0 <= metrics[key] <= (1 if "seconds" not in key else 1e4)
@@ -271,6 +273,7 @@ def compose(overrides):
         ("algo.stages.H.tau=0", "algo.stages.H.tau must be in (0, 1]"),
         ("algo.network.activation=gelu", "unknown activation 'gelu'"),
         ("logger=wandb logger.mode=sometimes", "logger.mode must be one of"),
+        ("eval.adversaries=[bang_bang,hurricane]", "unknown eval.adversaries ['hurricane']"),
     ],
 )
 def test_bad_configs_fail_with_clear_messages(override, message):

@@ -7,6 +7,7 @@ from torch import nn
 
 from envs import get_problem
 from ras_torchrl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from ras_torchrl.evaluate import disturbance_vertices, sampled_worst_case
 from ras_torchrl.loss import MaxMinDDPGLoss, reverse_gradient
 from ras_torchrl.networks import StageNetworks
 from ras_torchrl.policy import SwitchingPolicy
@@ -177,6 +178,27 @@ def test_switching_policy_uses_pi_h_exactly_where_hg_positive():
     torch.testing.assert_close(hg, torch.tensor([0.5, -1.0, -1.0, 0.1]), atol=1e-6, rtol=0)
     u = pi(x)[:, 0]
     assert (u[hg > 0] > 2.9).all() and (u[hg <= 0] < -2.9).all()
+
+
+def test_sampled_worst_case_picks_the_minimising_candidate():
+    p = get_problem("vtol")  # 2-D disturbance box: 4 vertices
+    torch.testing.assert_close(disturbance_vertices(p).abs(), torch.full((4, 2), 0.3))
+    assert len({tuple(v.tolist()) for v in disturbance_vertices(p)}) == 4
+    x = p.sample(64, generator=torch.Generator().manual_seed(0))
+    control = lambda x: torch.zeros(*x.shape[:-1], 3)  # noqa: E731
+    learned = lambda x: torch.zeros(*x.shape[:-1], 2)  # noqa: E731
+    # value = y-velocity of the next state plus a state-dependent pull on the x-velocity
+    weight = torch.linspace(-1, 1, 64)
+    value = lambda x, xn: xn[..., 4] + weight * xn[..., 3]  # noqa: E731
+    d = sampled_worst_case(p, control, value, [learned], torch.Generator().manual_seed(1), n_random=8)(x)
+    assert d.shape == (64, 2)
+    # the minimiser over the box is a vertex: wind -0.3 in y, and in x against the sign of weight
+    torch.testing.assert_close(d[:, 1], torch.full((64,), -0.3))
+    torch.testing.assert_close(d[:, 0], torch.where(weight > 0, -0.3, 0.3))
+    # and no candidate, learned or vertex, does worse than the chosen one
+    chosen = value(x, p.step(x, control(x), d))
+    for cand in (learned(x), *(v.expand(64, 2) for v in disturbance_vertices(p))):
+        assert (chosen <= value(x, p.step(x, control(x), cand)) + 1e-6).all()
 
 
 def test_checkpoint_roundtrip_and_errors(tmp_path):
