@@ -28,9 +28,8 @@ collector:
   sigma: 0.1                 # exploration noise, fraction of each box's half-width
 replay_buffer:
   size: 500000
-# per stage: gradient updates, batch size, soft-update rate of the target networks, episode length
-# (paper: H trains best on episodes twice as long as V's), the fraction of resets drawn inside
-# the target set T, and the discount (null: algo.gamma; the sets {H >= 0}, {V > 0} do not depend
+# per stage: gradient updates, batch size, soft-update rate of the target networks, episode length,
+# the fraction of resets drawn inside the target set T, and the discount (null: algo.gamma; the sets {H >= 0}, {V > 0} do not depend
 # on it, but a reach value gamma^t g(x_t) must stay above the critic's noise for slow reaches)
 stages:
   H:
@@ -38,7 +37,10 @@ stages:
     gamma: null
     batch_size: 1024
     tau: 0.005
-    episode_steps: 100
+    # short episodes keep the states near the reset distribution (half in T), where the kernel
+    # is decided; at 100 steps they drift where the policies go, and the kernel comes out smaller
+    # and less precise (README, "Episode length of stage H"). V needs its policy's states: 50.
+    episode_steps: 5
     target_fraction: 0.5
   V:
     updates: 6000
