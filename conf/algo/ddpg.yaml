@@ -29,8 +29,9 @@ collector:
 replay_buffer:
   size: 500000
 # per stage: gradient updates, batch size, soft-update rate of the target networks, episode length,
-# the fraction of resets drawn inside the target set T, and the discount (null: algo.gamma; the sets {H >= 0}, {V > 0} do not depend
-# on it, but a reach value gamma^t g(x_t) must stay above the critic's noise for slow reaches)
+# the fraction of resets drawn inside the target set T, and the discount (null: algo.gamma; the
+# sets {H >= 0}, {V > 0} do not depend on it, but a reach value gamma^t g(x_t) must stay above the
+# critic's noise for slow reaches)
 stages:
   H:
     updates: 6000
