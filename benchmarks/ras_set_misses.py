@@ -16,12 +16,7 @@ import torch
 
 from envs import PROBLEMS, get_problem
 from ras_torchrl.policy import SwitchingPolicy
-from ras_torchrl.rollout import ras_task_success, rollout
-
-
-def first_step(mask: torch.Tensor) -> torch.Tensor:
-    """Index of the first True along dim 0 (``len(mask)`` where there is none)."""
-    return torch.where(mask.any(0), mask.float().argmax(0), mask.shape[0])
+from ras_torchrl.rollout import first_step, ras_task_success, rollout
 
 
 def main() -> None:

@@ -33,6 +33,13 @@ Policy = Callable[[torch.Tensor], torch.Tensor]
 ADVERSARIES = ("bang_bang", "worst_case")
 
 
+def check_adversaries(names, key: str = "adversaries") -> None:
+    """A ``ValueError`` naming the entries of ``names`` that are not in :data:`ADVERSARIES`."""
+    unknown = set(names) - set(ADVERSARIES)
+    if unknown:
+        raise ValueError(f"unknown {key} {sorted(unknown)}; valid: {', '.join(ADVERSARIES)}")
+
+
 def bang_bang(problem: Problem, generator: torch.Generator) -> Policy:
     """A random vertex of the disturbance box at every step and state."""
     low, high = problem.disturbance_low, problem.disturbance_high
@@ -219,9 +226,13 @@ def evaluate_claims(
     pi_ras = SwitchingPolicy(problem, h_nets, v_nets, hg_threshold)
 
     def ras_value(x: torch.Tensor, x_next: torch.Tensor) -> torch.Tensor:
-        """The value ``pi_RAS`` follows from ``x``: H where ``x`` is in the learned kernel, else V."""
+        """The value ``pi_RAS`` follows from ``x``: H where ``x`` is in the learned kernel, else V
+        (each network only at the states that use it)."""
         in_kernel = pi_ras.hg(x) > 0
-        return torch.where(in_kernel, pi_ras.h_value(x_next).squeeze(-1), v(x_next).squeeze(-1))
+        out = x_next.new_empty(x_next.shape[:-1])
+        out[:, in_kernel] = pi_ras.h_value(x_next[:, in_kernel]).squeeze(-1)
+        out[:, ~in_kernel] = v(x_next[:, ~in_kernel]).squeeze(-1)
+        return out
 
     learned = [v_nets.disturbance_policy, h_nets.disturbance_policy]
     make_adversary = {  # control policy -> disturbance policy
@@ -231,9 +242,7 @@ def evaluate_claims(
             problem, control, ras_value, learned, gen, worst_case_samples
         ),
     }
-    unknown = set(adversaries) - set(ADVERSARIES)
-    if unknown:
-        raise ValueError(f"unknown adversaries {sorted(unknown)}; valid: {', '.join(ADVERSARIES)}")
+    check_adversaries(adversaries)
     for suffix in ("", *(f"_{a}" for a in adversaries)):
         states = rollout(problem, torch.cat((x_in, x_out)), pi_ras, make_adversary[suffix](pi_ras), steps)
         success = ras_task_success(problem, states)

@@ -17,7 +17,7 @@ from omegaconf import DictConfig
 from envs import Problem
 
 from .checkpoint import CheckpointError, load_stage, write_json
-from .evaluate import ADVERSARIES, SetEvaluator, evaluate_claims
+from .evaluate import SetEvaluator, check_adversaries, evaluate_claims
 from .figures import learned_sets_figure
 from .logger import WANDB_MODES, make_logger
 from .networks import ACTIVATIONS, CRITICS
@@ -56,9 +56,7 @@ def validate(cfg: DictConfig) -> None:
             raise ValueError(f"algo.stages.{stage}.tau must be in (0, 1], got {s.tau}")
         if not 1 <= s.batch_size <= algo.replay_buffer.size:
             raise ValueError(f"algo.stages.{stage}.batch_size must be in [1, replay_buffer.size]")
-    unknown = set(cfg.eval.adversaries) - set(ADVERSARIES)
-    if unknown:
-        raise ValueError(f"unknown eval.adversaries {sorted(unknown)}; valid: {', '.join(ADVERSARIES)}")
+    check_adversaries(cfg.eval.adversaries, "eval.adversaries")
     if cfg.eval.worst_case_samples < 0:
         raise ValueError(f"eval.worst_case_samples must be >= 0, got {cfg.eval.worst_case_samples}")
     if cfg.logger.name == "wandb" and cfg.logger.mode not in WANDB_MODES:

@@ -43,10 +43,15 @@ def ras_task_success(problem, states: torch.Tensor, min_stay: int = 1) -> torch.
     return safe & stays
 
 
+def first_step(mask: torch.Tensor) -> torch.Tensor:
+    """Index of the first True along dim 0 of ``mask`` (``len(mask)`` where there is none)."""
+    return torch.where(mask.any(0), mask.float().argmax(0), mask.shape[0])
+
+
 def reached_target(problem, states: torch.Tensor) -> torch.Tensor:
     """Whether each trajectory enters T with ``l > 0`` at every step up to then (the RA task)."""
     g_pos = problem.target_margin(states) > 0
-    first = torch.where(g_pos.any(0), g_pos.float().argmax(0), states.shape[0])
+    first = first_step(g_pos)
     unsafe = problem.safety_margin(states) <= 0
     steps = torch.arange(states.shape[0], device=states.device)[:, None]
     return g_pos.any(0) & ~(unsafe & (steps <= first)).any(0)
