@@ -4,9 +4,30 @@
 >>> problem = envs.get_problem("harvester")
 >>> par_env = envs.make_parallel_env("harvester", max_steps=200)
 >>> env = envs.make_torchrl_env("harvester", num_envs=1024)
+
+The PettingZoo and TorchRL views are imported on first use: ``import envs`` needs only torch.
 """
+
+import importlib
 
 from .problem import Problem, wrap_angle
 from .registry import PROBLEMS, get_problem, problem_class
 
-__all__ = ["PROBLEMS", "Problem", "get_problem", "problem_class", "wrap_angle"]
+_LAZY = {
+    "RASParallelEnv": ".parallel",
+    "make_parallel_env": ".parallel",
+    "RASTorchRLEnv": ".torchrl_env",
+    "make_torchrl_env": ".torchrl_env",
+}
+
+__all__ = ["PROBLEMS", "Problem", "get_problem", "problem_class", "wrap_angle", *_LAZY]
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name], __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
