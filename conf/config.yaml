@@ -4,16 +4,18 @@
 #   python -m ras_torchrl stage=V env=harvester h_checkpoint=<stage-H run dir or .pt file>
 #   python -m ras_torchrl env=double_integrator algo=tabular    # exact grid solution and CLBF baseline
 #   python -m ras_torchrl -m env=double_integrator seed=0,1,2   # a sweep, one run dir each
+# Later entries win: this file beats env/, algo/ and logger/; tuned/ beats this file; experiment/
+# beats everything (tests/test_config.py checks that every preset's values arrive).
 defaults:
   - env: double_integrator
   - algo: ddpg
-  # per-problem CPU defaults of the algorithm (budgets, network sizes): tuned/<algo>_<env>.yaml
-  - tuned: ${algo}_${env}
   # the grid solver's settings, used as ground truth for 2-D problems (eval.grid)
   - algo@eval.grid: tabular
   - logger: csv
-  - experiment: null
   - _self_
+  # per-problem CPU defaults of the algorithm (budgets, network sizes): tuned/<algo>_<env>.yaml
+  - tuned: ${algo}_${env}
+  - experiment: null
 
 # which stages to run (algo=ddpg): H | V | RA | all (H, V, RA, eval) | eval
 stage: all
