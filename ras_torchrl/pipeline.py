@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import logging
+import time
 from pathlib import Path
 
 import numpy as np
@@ -86,9 +87,15 @@ class Pipeline:
 
             grid = self.cfg.eval.grid
             log.info("solving the tabular reference on a %d-point grid", grid.resolution)
+            start = time.perf_counter()
             self._reference = solve_from_config(
-                self.problem, grid, gamma=self.cfg.algo.gamma, device=self.device, progress=False
+                self.problem,
+                grid,
+                gamma=self.cfg.algo.gamma,
+                device=self.device,
+                progress=grid.progress and self.cfg.algo.train.progress_bar,
             )
+            log.info("tabular reference solved in %.1f s", time.perf_counter() - start)
         return self._reference
 
     def source(self, stage: str):
@@ -160,6 +167,14 @@ class Pipeline:
             ra_nets = None
         e = self.cfg.eval
         with torch.no_grad():
+            start = time.perf_counter()
+            log.info(
+                "eval: claims 2 and 3, %d starts inside and %d outside, %d steps, adversaries %s",
+                e.n_inside,
+                e.n_outside,
+                e.steps,
+                list(e.adversaries),
+            )
             claims = evaluate_claims(
                 self.problem,
                 h_nets,
@@ -173,9 +188,14 @@ class Pipeline:
                 tuple(e.adversaries),
                 e.worst_case_samples,
             )
+            log.info("eval: claims done in %.1f s", time.perf_counter() - start)
             if self.reference() is not None:
+                start = time.perf_counter()
                 self.write_grid_values(h_nets, v_nets, ra_nets, v_ckpt["hg_threshold"])
+                log.info("eval: values.npz written in %.1f s", time.perf_counter() - start)
+            start = time.perf_counter()
             self.write_figure(h_nets, v_nets, ra_nets, v_ckpt["hg_threshold"])
+            log.info("eval: sets.png written in %.1f s", time.perf_counter() - start)
         self.save_metrics(claims)
         log.info("claims: %s", claims)
 
