@@ -9,6 +9,11 @@ the next value comes from the target networks,
 
 Actor loss: ``-W(x, pi_u(x), pi_d(x))`` with the critic frozen and the disturbance's gradient
 reversed, so one backward pass makes ``pi_u`` ascend and ``pi_d`` descend the same critic.
+
+Stabilisers (README, "Stabilising stage V"): a critic ensemble whose lowest member is ``W``
+(twin critics for 2, see :mod:`ras_torchrl.networks`); target-policy smoothing (clipped Gaussian
+noise on the target actors' actions, as TD3); and LCRL's TD-error-weighted critic loss
+``|delta| * dist(W, y)``. The trainer may change ``gamma`` between updates (a discount schedule).
 """
 
 from __future__ import annotations
@@ -17,11 +22,14 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictParams
 from torchrl.objectives import LossModule
+from torchrl.objectives.utils import distance_loss, hold_out_net
 
 from envs import Problem
 
-from .networks import CONTROL_OBS
+from .networks import CONTROL_OBS, combine_members
 from .targets import TargetRule, bellman_target
+
+LOSS_FUNCTIONS = ("l2", "l1", "smooth_l1")
 
 
 def reverse_gradient(x: torch.Tensor) -> torch.Tensor:
@@ -38,6 +46,10 @@ class MaxMinDDPGLoss(LossModule):
         problem: the game (its dynamics ``f`` are used by ``critic="value"``).
         critic_type: ``"q"`` or ``"value"``.
         gamma: discount factor in (0, 1).
+        loss_function: ``"l2"``, ``"l1"`` or ``"smooth_l1"`` (TorchRL's ``distance_loss``).
+        td_weighted: weight each state's critic loss by its ``|TD error|`` (LCRL).
+        target_noise, target_noise_clip: std and clip of the target actors' smoothing noise, as
+            fractions of each action box's half-width (0: no smoothing).
     """
 
     control_actor: TensorDictModule
@@ -59,12 +71,20 @@ class MaxMinDDPGLoss(LossModule):
         problem: Problem,
         critic_type: str,
         gamma: float = 0.95,
+        loss_function: str = "l2",
+        td_weighted: bool = False,
+        target_noise: float = 0.0,
+        target_noise_clip: float = 0.5,
     ):
         super().__init__()
         if not 0.0 < gamma < 1.0:
             raise ValueError(f"gamma must be in (0, 1), got {gamma}")
         if critic_type not in ("q", "value"):
             raise ValueError(f"unknown critic {critic_type!r}; valid: q, value")
+        if loss_function not in LOSS_FUNCTIONS:
+            raise ValueError(f"unknown loss_function {loss_function!r}; valid: {', '.join(LOSS_FUNCTIONS)}")
+        if target_noise < 0 or target_noise_clip < 0:
+            raise ValueError("target_noise and target_noise_clip must be >= 0")
         self.convert_to_functional(control_actor, "control_actor", create_target_params=True)
         self.convert_to_functional(disturbance_actor, "disturbance_actor", create_target_params=True)
         self.convert_to_functional(critic, "critic", create_target_params=True)
@@ -72,6 +92,8 @@ class MaxMinDDPGLoss(LossModule):
         self.problem = problem
         self.critic_type = critic_type
         self.gamma = float(gamma)
+        self.loss_function, self.td_weighted = loss_function, bool(td_weighted)
+        self.target_noise, self.target_noise_clip = float(target_noise), float(target_noise_clip)
 
     # ----------------------------------------------------------------- pieces
     # The online modules hold the online parameters (shared with ``*_params``); only the target
@@ -81,10 +103,18 @@ class MaxMinDDPGLoss(LossModule):
         if not target:
             return module.module(x)
         with getattr(self, f"target_{which}_actor_params").to_module(module):
-            return module.module(x)
+            a = module.module(x)
+        if not self.target_noise:
+            return a
+        low, high = (getattr(self.problem, f"{which}_{side}").to(a) for side in ("low", "high"))
+        half = (high - low) / 2
+        clip = self.target_noise_clip
+        noise = (torch.randn_like(a) * self.target_noise).clamp(-clip, clip)
+        return torch.clamp(a + noise * half, low, high)
 
     def _critic_value(self, x, u, d, target: bool = False) -> torch.Tensor:
-        """``Q(x, u, d)``, or ``V(f(x, u, d))`` (``V(x)`` where ``u`` is ``None``)."""
+        """``Q(x, u, d)``, or ``V(f(x, u, d))`` (``V(x)`` where ``u`` is ``None``); every ensemble
+        member, ``[B, n]``."""
         if self.critic_type == "value" and u is not None:
             x = self.problem.step(x, u, d)
         args = (x, u, d) if self.critic_type == "q" else (x,)
@@ -100,34 +130,35 @@ class MaxMinDDPGLoss(LossModule):
             x = td.get(("next", *CONTROL_OBS))
         u = self._act(x, "control", target=True)
         d = self._act(x, "disturbance", target=True)
-        return self._critic_value(x, u, d, target=True).squeeze(-1)
+        return combine_members(self._critic_value(x, u, d, target=True)).squeeze(-1)
 
     def value(self, td: TensorDictBase) -> torch.Tensor:
-        """The online critic at the batch: ``Q(x, u, d)`` of the stored actions, or ``V(x)``."""
+        """The online critic's members at the batch, ``[B, n]``: ``Q(x, u, d)`` of the stored
+        actions, or ``V(x)``."""
         x = td.get(CONTROL_OBS)
         if self.critic_type == "q":
             u, d = td.get(("control", "action")), td.get(("disturbance", "action"))
-            return self._critic_value(x, u, d).squeeze(-1)
-        return self._critic_value(x, None, None).squeeze(-1)
+            return self._critic_value(x, u, d)
+        return self._critic_value(x, None, None)
 
     # ----------------------------------------------------------------- losses
     def loss_critic(self, td: TensorDictBase) -> tuple[torch.Tensor, dict]:
         with torch.no_grad():
             avoid, reach = self.rule(td)
             target = bellman_target(avoid, reach, self.next_value(td), self.gamma, self.rule.undiscounted)
-        pred = self.value(td)
-        loss = (pred - target).pow(2).mean()
-        return loss, {"value_mean": pred.detach().mean(), "target_mean": target.mean()}
+        pred = self.value(td)  # [B, n]
+        target = target.unsqueeze(-1).expand_as(pred)
+        loss = distance_loss(pred, target, self.loss_function)
+        if self.td_weighted:
+            loss = loss * (pred - target).detach().abs()
+        return loss.mean(), {"value_mean": pred.detach().mean(), "target_mean": target.mean()}
 
     def loss_actors(self, td: TensorDictBase) -> torch.Tensor:
         x = td.get(CONTROL_OBS).detach()
         u = self._act(x, "control")
         d = reverse_gradient(self._act(x, "disturbance"))
-        self.critic.requires_grad_(False)  # the critic is a fixed landscape for the actors
-        try:
-            return -self._critic_value(x, u, d).mean()
-        finally:
-            self.critic.requires_grad_(True)
+        with hold_out_net(self.critic):  # the critic is a fixed landscape for the actors
+            return -combine_members(self._critic_value(x, u, d)).mean()
 
     def forward(self, td: TensorDictBase) -> TensorDict:
         loss_critic, info = self.loss_critic(td)

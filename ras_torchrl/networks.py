@@ -4,6 +4,9 @@
 - disturbance actor ``pi_d``: ``("disturbance", "observation") -> ("disturbance", "action")``
 - critic, ``critic="q"``: ``Q(x, u, d) -> "state_action_value"``;
   ``critic="value"``: ``V(x) -> "state_value"`` (paper Algorithm 1, targets through ``f``).
+  With ``ensemble = n > 1`` the critic holds ``n`` independent members, outputs all of them
+  (``[..., n]``), and the stage's value is their minimum (:func:`combine_members`): a state is
+  claimed only where every member agrees (twin critics for ``n = 2``).
 
 Every network sees the state through :class:`StateFeatures`: coordinates scaled by the
 problem's sampling box to about [-1, 1], angles as (cos, sin).
@@ -60,15 +63,49 @@ class BoxScale(nn.Module):
         return self.mid + self.half_width * z
 
 
-def mlp(in_features: int, out_features: int, hidden: list[int], activation: str) -> nn.Sequential:
+class EnsembleLinear(nn.Module):
+    """``n`` independent linear layers at once: ``[n, B, in] -> [n, B, out]`` (one batched matmul);
+    each member is initialised like ``nn.Linear``."""
+
+    def __init__(self, n: int, in_features: int, out_features: int):
+        super().__init__()
+        members = [nn.Linear(in_features, out_features) for _ in range(n)]
+        self.weight = nn.Parameter(torch.stack([m.weight.detach().T for m in members]))
+        self.bias = nn.Parameter(torch.stack([m.bias.detach()[None] for m in members]))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.baddbmm(self.bias, x, self.weight)
+
+
+def mlp(
+    in_features: int, out_features: int, hidden: list[int], activation: str, ensemble: int = 1
+) -> nn.Sequential:
+    """An MLP; with ``ensemble = n > 1``, ``n`` independent ones mapping ``[n, B, in] -> [n, B, out]``."""
     if activation not in ACTIVATIONS:
         raise ValueError(f"unknown activation {activation!r}; valid: {', '.join(ACTIVATIONS)}")
+    if ensemble < 1:
+        raise ValueError(f"ensemble must be >= 1, got {ensemble}")
+    linear = nn.Linear if ensemble == 1 else (lambda i, o: EnsembleLinear(ensemble, i, o))
     layers: list[nn.Module] = []
     for width in hidden:
-        layers += [nn.Linear(in_features, int(width)), ACTIVATIONS[activation]()]
+        layers += [linear(in_features, int(width)), ACTIVATIONS[activation]()]
         in_features = int(width)
-    layers.append(nn.Linear(in_features, out_features))
+    layers.append(linear(in_features, out_features))
     return nn.Sequential(*layers)
+
+
+def critic_members(net: nn.Module, z: torch.Tensor, ensemble: int) -> torch.Tensor:
+    """The ``ensemble`` members' values at features ``z [..., k]``, shape ``[..., ensemble]``."""
+    if ensemble == 1:
+        return net(z)
+    batch = z.shape[:-1]
+    w = net(z.reshape(1, -1, z.shape[-1]).expand(ensemble, -1, -1))  # [n, B, 1]
+    return w.squeeze(-1).T.reshape(*batch, ensemble)
+
+
+def combine_members(w: torch.Tensor) -> torch.Tensor:
+    """The conservative value of a critic ensemble ``[..., n] -> [..., 1]``: the lowest member."""
+    return w if w.shape[-1] == 1 else w.amin(-1, keepdim=True)
 
 
 class Actor(nn.Module):
@@ -95,31 +132,38 @@ def constant_output(net: nn.Sequential, value: float = 0.0) -> nn.Sequential:
 
 
 class QCritic(nn.Module):
-    """``Q(x, u, d)`` of the game, actions scaled to [-1, 1]."""
+    """``Q(x, u, d)`` of the game, actions scaled to [-1, 1]; ``[..., ensemble]`` members."""
 
-    def __init__(self, problem: Problem, hidden: list[int], activation: str, init_value: float = 0.0):
+    def __init__(
+        self, problem: Problem, hidden: list[int], activation: str, init_value: float = 0.0, ensemble: int = 1
+    ):
         super().__init__()
         self.features = StateFeatures(problem)
         self.u_scale = BoxScale(problem.control_low, problem.control_high)
         self.d_scale = BoxScale(problem.disturbance_low, problem.disturbance_high)
         n_in = self.features.out_features + problem.control_dim + problem.disturbance_dim
-        self.net = constant_output(mlp(n_in, 1, hidden, activation), init_value)
+        self.ensemble = ensemble
+        self.net = constant_output(mlp(n_in, 1, hidden, activation, ensemble), init_value)
 
     def forward(self, x, u, d):
         z = torch.cat((self.features(x), self.u_scale.to_unit(u), self.d_scale.to_unit(d)), dim=-1)
-        return self.net(z)
+        return critic_members(self.net, z, self.ensemble)
 
 
 class ValueCritic(nn.Module):
-    """State value ``V(x)`` (the paper's Algorithm 1)."""
+    """State value ``V(x)`` (the paper's Algorithm 1); ``[..., ensemble]`` members."""
 
-    def __init__(self, problem: Problem, hidden: list[int], activation: str, init_value: float = 0.0):
+    def __init__(
+        self, problem: Problem, hidden: list[int], activation: str, init_value: float = 0.0, ensemble: int = 1
+    ):
         super().__init__()
         self.features = StateFeatures(problem)
-        self.net = constant_output(mlp(self.features.out_features, 1, hidden, activation), init_value)
+        self.ensemble = ensemble
+        net = mlp(self.features.out_features, 1, hidden, activation, ensemble)
+        self.net = constant_output(net, init_value)
 
     def forward(self, x):
-        return self.net(self.features(x))
+        return critic_members(self.net, self.features(x), self.ensemble)
 
 
 def make_control_actor(problem: Problem, hidden: list[int], activation: str) -> TensorDictModule:
@@ -133,17 +177,22 @@ def make_disturbance_actor(problem: Problem, hidden: list[int], activation: str)
 
 
 def make_critic(
-    problem: Problem, critic: str, hidden: list[int], activation: str, init_value: float = 0.0
+    problem: Problem,
+    critic: str,
+    hidden: list[int],
+    activation: str,
+    init_value: float = 0.0,
+    ensemble: int = 1,
 ) -> TensorDictModule:
     if critic == "q":
         return TensorDictModule(
-            QCritic(problem, hidden, activation, init_value),
+            QCritic(problem, hidden, activation, init_value, ensemble),
             in_keys=[CONTROL_OBS, CONTROL_ACTION, DISTURBANCE_ACTION],
             out_keys=["state_action_value"],
         )
     if critic == "value":
         return TensorDictModule(
-            ValueCritic(problem, hidden, activation, init_value),
+            ValueCritic(problem, hidden, activation, init_value, ensemble),
             in_keys=[CONTROL_OBS],
             out_keys=["state_value"],
         )
@@ -153,7 +202,8 @@ def make_critic(
 class StageValue(nn.Module):
     """The learned value of a stage at states ``x [..., n] -> [..., 1]``.
 
-    ``critic="value"``: ``V(x)``; ``critic="q"``: ``Q(x, pi_u(x), pi_d(x))``.
+    ``critic="value"``: ``V(x)``; ``critic="q"``: ``Q(x, pi_u(x), pi_d(x))``; the lowest member of
+    an ensemble (:func:`combine_members`).
     """
 
     def __init__(self, critic_type: str, critic: nn.Module, control: nn.Module, disturbance: nn.Module):
@@ -163,14 +213,15 @@ class StageValue(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if self.critic_type == "value":
-            return self.critic(x)
-        return self.critic(x, self.control(x), self.disturbance(x))
+            return combine_members(self.critic(x))
+        return combine_members(self.critic(x, self.control(x), self.disturbance(x)))
 
 
 class StageNetworks(nn.Module):
     """The three networks of one stage, built from a plain config dict (stored in checkpoints).
 
-    ``config``: ``critic`` (``"q"`` | ``"value"``), ``actor_hidden``, ``critic_hidden``, ``activation``.
+    ``config``: ``critic`` (``"q"`` | ``"value"``), ``actor_hidden``, ``critic_hidden``, ``activation``,
+    ``ensemble`` (critic members, default 1).
     ``init_value``: the critic's initial constant output (weights are then trained or loaded).
     """
 
@@ -181,11 +232,14 @@ class StageNetworks(nn.Module):
             "actor_hidden": [int(w) for w in config["actor_hidden"]],
             "critic_hidden": [int(w) for w in config["critic_hidden"]],
             "activation": str(config["activation"]),
+            "ensemble": int(config.get("ensemble", 1)),
         }
         c = self.config
         self.control = make_control_actor(problem, c["actor_hidden"], c["activation"])
         self.disturbance = make_disturbance_actor(problem, c["actor_hidden"], c["activation"])
-        self.critic = make_critic(problem, c["critic"], c["critic_hidden"], c["activation"], init_value)
+        self.critic = make_critic(
+            problem, c["critic"], c["critic_hidden"], c["activation"], init_value, c["ensemble"]
+        )
 
     @property
     def critic_type(self) -> str:

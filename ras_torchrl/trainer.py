@@ -23,6 +23,15 @@ from .targets import TargetRule
 
 log = logging.getLogger(__name__)
 
+
+def annealed_gamma(start: float, end: float, progress: float) -> float:
+    """Discount schedule: ``1 - gamma`` moves geometrically from ``1 - start`` to ``1 - end`` as
+    ``progress`` goes from 0 to 1 (the effective horizon ``1 / (1 - gamma)`` grows by a constant
+    factor per update, as safety_rl's annealing towards 1)."""
+    s = min(max(progress, 0.0), 1.0)
+    return 1.0 - (1.0 - start) ** (1.0 - s) * (1.0 - end) ** s
+
+
 #: ``evaluator(nets) -> metrics``; ``metrics["score"]`` (higher is better) picks the best checkpoint
 Evaluator = Callable[[StageNetworks], dict]
 
@@ -62,14 +71,27 @@ class StageTrainer:
         self.evaluator, self.logger = evaluator, logger
         self.provenance = dict(provenance or {})
         self.stage_cfg = cfg.stages[stage]
-        #: the stage's discount (``stages.<stage>.gamma``, else ``algo.gamma``)
+        #: the stage's final discount (``stages.<stage>.gamma``, else ``algo.gamma``); it is
+        #: annealed from ``stages.<stage>.gamma_start`` over ``algo.gamma_anneal_fraction`` of the updates
         self.gamma = float(self.stage_cfg.get("gamma") or cfg.gamma)
+        start = self.stage_cfg.get("gamma_start")
+        self.gamma_start = self.gamma if start is None else float(start)
         torch.manual_seed(seed)
         rule = TargetRule(stage, h_value, cfg.hg_threshold, cfg.reach_margin_form)
         self.nets = StageNetworks(problem, {"critic": cfg.critic, **cfg.network}, rule.initial_bound(problem))
         self.nets.to(self.device)
         self.loss = MaxMinDDPGLoss(
-            self.nets.control, self.nets.disturbance, self.nets.critic, rule, problem, cfg.critic, self.gamma
+            self.nets.control,
+            self.nets.disturbance,
+            self.nets.critic,
+            rule,
+            problem,
+            cfg.critic,
+            self.gamma_start,
+            loss_function=cfg.critic_loss.loss_function,
+            td_weighted=cfg.critic_loss.td_weighted,
+            target_noise=cfg.target_smoothing.noise,
+            target_noise_clip=cfg.target_smoothing.clip,
         ).to(self.device)
         self.target_updater = SoftUpdate(self.loss, tau=self.stage_cfg.tau)
         opt = cfg.optim
@@ -151,13 +173,28 @@ class StageTrainer:
         for k in opt_names:
             self.optimizers[k].step()
 
+    def _schedule(self) -> None:
+        """Set the discount and the learning rates for the current update (derived from the update
+        count alone, so a resumed run follows the same schedule)."""
+        progress = self.updates / max(int(self.stage_cfg.updates), 1)
+        fraction = float(self.cfg.gamma_anneal_fraction)
+        self.loss.gamma = annealed_gamma(
+            self.gamma_start, self.gamma, progress / fraction if fraction > 0 else 1.0
+        )
+        factor = 1.0 + (float(self.cfg.optim.lr_end_factor) - 1.0) * min(progress, 1.0)
+        for name, opt in self.optimizers.items():
+            base = self.cfg.optim.critic_lr if name == "critic" else self.cfg.optim.actor_lr
+            for group in opt.param_groups:
+                group["lr"] = base * factor
+
     def update(self) -> dict:
+        self._schedule()
         batch = self.buffer.sample().to(self.device)
         loss_critic, info = self.loss.loss_critic(batch)
         if not torch.isfinite(loss_critic):
             raise FloatingPointError(f"stage {self.stage}: non-finite critic loss at update {self.updates}")
         self._step(("critic",), loss_critic)
-        out = {"loss_critic": loss_critic.detach(), **info}
+        out = {"loss_critic": loss_critic.detach(), "gamma": torch.tensor(self.loss.gamma), **info}
         if self.updates % self.cfg.optim.actor_update_interval == 0:
             loss_actors = self.loss.loss_actors(batch)
             self._step(("control", "disturbance"), loss_actors)

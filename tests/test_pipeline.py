@@ -274,6 +274,10 @@ def compose(overrides):
         ("algo.network.activation=gelu", "unknown activation 'gelu'"),
         ("logger=wandb logger.mode=sometimes", "logger.mode must be one of"),
         ("eval.adversaries=[bang_bang,hurricane]", "unknown eval.adversaries ['hurricane']"),
+        ("algo.network.ensemble=0", "algo.network.ensemble must be >= 1"),
+        ("algo.critic_loss.loss_function=huber", "unknown algo.critic_loss.loss_function 'huber'"),
+        ("algo.stages.V.gamma_start=1.0", "algo.stages.V.gamma_start must be in (0, 1)"),
+        ("algo.optim.lr_end_factor=0", "algo.optim.lr_end_factor must be > 0"),
     ],
 )
 def test_bad_configs_fail_with_clear_messages(override, message):

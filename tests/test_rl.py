@@ -123,7 +123,7 @@ def test_critic_loss_fits_the_bellman_target(critic):
         lc.backward()
         opt.step()
     with torch.no_grad():
-        final = (loss.value(td) - target).pow(2).mean().item()
+        final = (loss.value(td) - target[:, None]).pow(2).mean().item()  # value: [B, members]
     assert final < 0.05 * first
 
 
@@ -218,3 +218,60 @@ def test_checkpoint_roundtrip_and_errors(tmp_path):
     bad.write_bytes(b"not a checkpoint")
     with pytest.raises(CheckpointError, match="cannot read"):
         load_checkpoint(bad)
+
+
+def test_critic_ensemble_value_is_its_lowest_member():
+    torch.manual_seed(0)
+    p = get_problem("vtol")
+    for critic in ("value", "q"):
+        nets = StageNetworks(p, {"critic": critic, **NET, "ensemble": 2})
+        for layer in nets.critic.module.net[::2]:
+            nn.init.normal_(layer.weight)  # critics start constant: give the members distinct slopes
+        x = p.sample(64, generator=torch.Generator().manual_seed(0))
+        args = (x,) if critic == "value" else (x, nets.control_policy(x), nets.disturbance_policy(x))
+        members = nets.critic.module(*args)
+        assert members.shape == (64, 2) and not torch.allclose(members[:, 0], members[:, 1])
+        torch.testing.assert_close(nets.value()(x), members.min(-1, keepdim=True).values)
+        loss = MaxMinDDPGLoss(nets.control, nets.disturbance, nets.critic, TargetRule("H"), p, critic)
+        td = batch(p, x)  # agent dim 1
+        assert loss.value(td).shape == (64, 1, 2) and loss.next_value(td).shape == (64, 1)
+
+
+def test_td_weighted_loss_and_target_smoothing():
+    torch.manual_seed(0)
+    p = get_problem("harvester")
+    nets = StageNetworks(p, {"critic": "value", **NET})
+    nn.init.normal_(nets.critic.module.net[-1].weight)
+    td = batch(p, p.sample(256, generator=torch.Generator().manual_seed(3)))
+    plain = MaxMinDDPGLoss(nets.control, nets.disturbance, nets.critic, TargetRule("H"), p, "value")
+    weighted = MaxMinDDPGLoss(
+        nets.control, nets.disturbance, nets.critic, TargetRule("H"), p, "value", td_weighted=True
+    )
+    with torch.no_grad():
+        a, r = plain.rule(td)
+        delta = plain.value(td).squeeze(-1) - bellman_target(a, r, plain.next_value(td), 0.95, "positive")
+        torch.testing.assert_close(plain.loss_critic(td)[0], delta.pow(2).mean())
+        torch.testing.assert_close(weighted.loss_critic(td)[0], delta.abs().pow(3).mean())
+    smooth = MaxMinDDPGLoss(
+        nets.control, nets.disturbance, nets.critic, TargetRule("H"), p, "value", target_noise=5.0
+    )
+    x = td.get(("control", "observation"))
+    clean = plain._act(x, "control", target=True)
+    noisy = smooth._act(x, "control", target=True)
+    half = (p.control_high - p.control_low) / 2
+    assert (noisy >= p.control_low).all() and (noisy <= p.control_high).all()
+    assert ((noisy - clean).abs() <= 0.5 * half + 1e-6).all()  # clipped at half the half-width
+    assert (noisy - clean).abs().mean() > 0.1 * half.mean()
+    with pytest.raises(ValueError, match="valid: l2, l1, smooth_l1"):
+        MaxMinDDPGLoss(nets.control, nets.disturbance, nets.critic, TargetRule("H"), p, "value", loss_function="x")
+
+
+def test_discount_schedule_moves_one_minus_gamma_geometrically():
+    from ras_torchrl.trainer import annealed_gamma
+
+    assert annealed_gamma(0.9, 0.99, 0.0) == pytest.approx(0.9)
+    assert annealed_gamma(0.9, 0.99, 1.0) == pytest.approx(0.99)
+    assert annealed_gamma(0.9, 0.99, 7.0) == pytest.approx(0.99)  # held after the anneal
+    assert annealed_gamma(0.9, 0.99, 0.5) == pytest.approx(1 - (0.1 * 0.01) ** 0.5)
+    values = [annealed_gamma(0.9, 0.99, s / 10) for s in range(11)]
+    assert values == sorted(values)

@@ -15,11 +15,26 @@ network:
   actor_hidden: [128, 128]
   critic_hidden: [256, 256, 256]
   activation: silu
+  # critic members; the stage's value is the lowest (2: twin critics, a set is claimed only where
+  # both agree). Trained on the same target, the combined value also gives that target.
+  ensemble: 1
+critic_loss:
+  loss_function: l2          # l2 | l1 | smooth_l1 (TorchRL's distance_loss)
+  td_weighted: false         # weight each state's loss by its |TD error| (LCRL)
+# target-policy smoothing (TD3): clipped Gaussian noise on the target actors' actions, std and clip
+# as fractions of each box's half-width (noise 0: off)
+target_smoothing:
+  noise: 0.0
+  clip: 0.5
+# discount schedule: a stage with stages.<S>.gamma_start anneals 1 - gamma geometrically from
+# 1 - gamma_start to 1 - gamma over this fraction of its updates
+gamma_anneal_fraction: 0.5
 optim:
   critic_lr: 1.0e-3
   actor_lr: 3.0e-4
   actor_update_interval: 2   # actor step every N critic steps
   max_grad_norm: 10.0        # null disables clipping
+  lr_end_factor: 1.0         # every lr decays linearly to lr * factor over the stage (1: constant)
 collector:
   num_envs: 256
   frames_per_batch: 1024     # env steps per collector batch
@@ -36,6 +51,7 @@ stages:
   H:
     updates: 6000
     gamma: null
+    gamma_start: null
     batch_size: 1024
     tau: 0.005
     # short episodes keep the states near the reset distribution (half in T), where the kernel
@@ -46,6 +62,7 @@ stages:
   V:
     updates: 6000
     gamma: null
+    gamma_start: null
     batch_size: 1024
     tau: 0.005
     episode_steps: 50
@@ -53,6 +70,7 @@ stages:
   RA:
     updates: 6000
     gamma: null
+    gamma_start: null
     batch_size: 1024
     tau: 0.005
     episode_steps: 50
