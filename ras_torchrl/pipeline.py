@@ -21,6 +21,7 @@ from .checkpoint import CheckpointError, load_stage, write_json
 from .evaluate import SetEvaluator, check_adversaries, evaluate_claims
 from .figures import learned_sets_figure
 from .logger import WANDB_MODES, make_logger
+from .loss import LOSS_FUNCTIONS
 from .networks import ACTIVATIONS, CRITICS
 from .policy import SwitchingPolicy
 from .targets import transform_hg
@@ -42,6 +43,19 @@ def validate(cfg: DictConfig) -> None:
         raise ValueError(f"unknown activation {algo.network.activation!r}; valid: {', '.join(ACTIVATIONS)}")
     if not 0.0 < algo.gamma < 1.0:
         raise ValueError(f"algo.gamma must be in (0, 1), got {algo.gamma}")
+    if algo.network.get("ensemble", 1) < 1:
+        raise ValueError(f"algo.network.ensemble must be >= 1, got {algo.network.ensemble}")
+    if algo.critic_loss.loss_function not in LOSS_FUNCTIONS:
+        raise ValueError(
+            f"unknown algo.critic_loss.loss_function {algo.critic_loss.loss_function!r}; "
+            f"valid: {', '.join(LOSS_FUNCTIONS)}"
+        )
+    if algo.target_smoothing.noise < 0 or algo.target_smoothing.clip < 0:
+        raise ValueError("algo.target_smoothing.noise and .clip must be >= 0")
+    if not 0.0 <= algo.gamma_anneal_fraction <= 1.0:
+        raise ValueError(f"algo.gamma_anneal_fraction must be in [0, 1], got {algo.gamma_anneal_fraction}")
+    if algo.optim.lr_end_factor <= 0:
+        raise ValueError(f"algo.optim.lr_end_factor must be > 0, got {algo.optim.lr_end_factor}")
     for key in ("num_envs", "frames_per_batch", "updates_per_batch"):
         if algo.collector[key] < 1:
             raise ValueError(f"algo.collector.{key} must be >= 1, got {algo.collector[key]}")
@@ -51,8 +65,9 @@ def validate(cfg: DictConfig) -> None:
             raise ValueError(
                 f"algo.stages.{stage}: need updates >= 1, episode_steps >= 1, target_fraction in [0, 1]"
             )
-        if s.get("gamma") is not None and not 0.0 < s.gamma < 1.0:
-            raise ValueError(f"algo.stages.{stage}.gamma must be in (0, 1) or null, got {s.gamma}")
+        for key in ("gamma", "gamma_start"):
+            if s.get(key) is not None and not 0.0 < s[key] < 1.0:
+                raise ValueError(f"algo.stages.{stage}.{key} must be in (0, 1) or null, got {s[key]}")
         if not 0.0 < s.tau <= 1.0:
             raise ValueError(f"algo.stages.{stage}.tau must be in (0, 1], got {s.tau}")
         if not 1 <= s.batch_size <= algo.replay_buffer.size:
