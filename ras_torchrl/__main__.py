@@ -16,9 +16,12 @@ from omegaconf import DictConfig, OmegaConf
 import envs
 
 log = logging.getLogger("ras_torchrl")
+# the configs: ras_torchrl/conf in an installed wheel, conf/ next to the package in a checkout
+_HERE = Path(__file__).resolve().parent
+CONFIG_DIR = _HERE / "conf" if (_HERE / "conf").is_dir() else _HERE.parent / "conf"
 
 
-@hydra.main(config_path="../conf", config_name="config", version_base="1.3")
+@hydra.main(config_path=str(CONFIG_DIR), config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> dict:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     if cfg.get("threads"):
