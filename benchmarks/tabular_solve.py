@@ -40,7 +40,7 @@ def plain_kernel_volume(problem, cfg, resolution, device):
         lambda x: torch.full(x.shape[:-1], torch.inf),
         None,
         cfg.gamma,
-        discount_positive=True,
+        undiscounted=None,
         start_from_above=True,
     )
     H, _ = value_iteration(game, rule, cfg.tolerance, cfg.max_iterations)

@@ -35,28 +35,11 @@ import torch
 from tensordict import TensorDictBase
 from torch import nn
 
+from .reachability import bellman_target as bellman_target  # one backup for this and the grid solver
+
 STAGES = ("H", "V", "RA")
 TARGET_MARGIN = ("control", "info", "target_margin")
 SAFETY_MARGIN = ("control", "info", "safety_margin")
-
-
-def bellman_target(
-    avoid: torch.Tensor,
-    reach: torch.Tensor,
-    next_value: torch.Tensor,
-    gamma: float,
-    undiscounted: str | None = None,
-) -> torch.Tensor:
-    """``min(avoid, max(reach, disc(next_value)))``; ``undiscounted`` (``"positive"``,
-    ``"negative"`` or ``None``) is the side of 0 that ``disc`` leaves as it is (margin form)."""
-    disc = gamma * next_value
-    if undiscounted == "positive":
-        disc = torch.where(next_value >= 0, next_value, disc)
-    elif undiscounted == "negative":
-        disc = torch.where(next_value < 0, next_value, disc)
-    elif undiscounted is not None:
-        raise ValueError(f"undiscounted must be 'positive', 'negative' or None, got {undiscounted!r}")
-    return torch.minimum(avoid, torch.maximum(reach, disc))
 
 
 def transform_hg(h: torch.Tensor, g: torch.Tensor, threshold: float = 0.0) -> torch.Tensor:

@@ -10,7 +10,7 @@ import envs
 from ras_torchrl.rollout import ras_task_success, reached_target, rollout
 from ras_torchrl.tabular import clbf, polygon, solve
 from ras_torchrl.tabular.bellman import TargetRule, backup, make_game
-from ras_torchrl.tabular.policies import SwitchingPolicy, value_at
+from ras_torchrl.tabular.policies import GridSwitchingPolicy, value_at
 
 CFG = OmegaConf.load("conf/algo/tabular.yaml")
 
@@ -55,9 +55,9 @@ def test_bellman_fixed_points(problem, small):
     nodes = s.grid.points()
     g, l = problem.target_margin(nodes), problem.safety_margin(nodes)
     rules = [
-        (TargetRule("H", torch.minimum(g, l), problem.gbar, None, s.gamma, False, True), s.H_margin),
-        (TargetRule("V", l, problem.safety_margin, s.H_g, s.gamma, True, False), s.V),
-        (TargetRule("RA", l, problem.safety_margin, g, s.gamma, True, False), s.V_RA),
+        (TargetRule("H", torch.minimum(g, l), problem.gbar, None, s.gamma, "positive", True), s.H_margin),
+        (TargetRule("V", l, problem.safety_margin, s.H_g, s.gamma, None, False), s.V),
+        (TargetRule("RA", l, problem.safety_margin, g, s.gamma, None, False), s.V_RA),
     ]
     for rule, values in rules:
         residual = (backup(game, rule, values, game.successor_cap(rule.cap_fn)) - values).abs().max()
@@ -111,7 +111,7 @@ def test_switching_policy_rollouts(problem, small):
     inside = value_at(small, "V", x) > 0
     x_in, x_out = x[inside][:200], x[~inside][:200]
     assert len(x_in) == len(x_out) == 200
-    pi = SwitchingPolicy(small)
+    pi = GridSwitchingPolicy(small)
     steps = 200
     states = rollout(problem, torch.cat((x_in, x_out)), pi.control, pi.disturbance, steps)
     success = ras_task_success(problem, states, min_stay=50)

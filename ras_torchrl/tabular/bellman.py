@@ -1,6 +1,7 @@
 """One Bellman backup for the three value functions of PROBLEMS.md, parameterized by a target rule.
 
-Every stage is ``W(x) = min(cap(x), max(floor(x), disc(max_u min_d W(f(x, u, d)))))``:
+Every stage is ``W(x) = min(cap(x), max(floor(x), disc(max_u min_d W(f(x, u, d)))))``, the backup
+``ras_torchrl.reachability.bellman_target`` that the RL targets use too (cap = avoid, floor = reach):
 
 - stage H (eq. hbellman), in *margin form*: ``cap = gbar``, no floor, ``disc(q) = gamma*q`` for
   ``q < 0`` and ``q`` for ``q >= 0``. Its fixed point ``H_margin`` is positive inside the kernel AS
@@ -24,6 +25,7 @@ import math
 
 import torch
 
+from ..reachability import bellman_target
 from .grid import Grid, Stencil, stencil
 
 
@@ -36,20 +38,13 @@ class TargetRule:
     cap_fn: object  # the same margin as a batched function of states, for successors
     floor: torch.Tensor | None  # at the nodes, or None
     gamma: float
-    discount_positive: bool  # False only for the margin form of stage H
+    undiscounted: str | None  # "positive" for the margin form of stage H, see ``bellman_target``
     start_from_above: bool  # iterate down from cap (greatest fixed point) or up from min(cap, floor)
-
-    def discount(self, q: torch.Tensor) -> torch.Tensor:
-        if self.discount_positive:
-            return self.gamma * q
-        return torch.where(q < 0, self.gamma * q, q)
 
     def apply(self, q: torch.Tensor) -> torch.Tensor:
         """``min(cap, max(floor, disc(q)))`` at the nodes, for ``q = max_u min_d W(f)``."""
-        w = self.discount(q)
-        if self.floor is not None:
-            w = torch.maximum(self.floor, w)
-        return torch.minimum(self.cap, w)
+        floor = q.new_tensor(-math.inf) if self.floor is None else self.floor
+        return bellman_target(self.cap, floor, q, self.gamma, self.undiscounted)
 
     def initial(self) -> torch.Tensor:
         return self.apply(torch.full_like(self.cap, math.inf if self.start_from_above else -math.inf))

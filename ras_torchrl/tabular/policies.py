@@ -65,9 +65,11 @@ def worst_disturbance(
     return solution.disturbances[value_at(solution, which, nxt).argmin(-1)]
 
 
-class SwitchingPolicy:
-    """``pi_RAS`` (eq. switch: ``pi_V`` while ``H_g(x) <= 0``, then ``pi_H``) and the worst-case
-    disturbance against it, as two callables ``x -> action`` for ``ras_torchrl.rollout.rollout``.
+class GridSwitchingPolicy:
+    """``pi_RAS`` of a tabular solution (eq. switch: ``pi_V`` while ``H_g(x) <= 0``, then ``pi_H``,
+    both greedy on the value grids) and the worst-case disturbance against it, as two callables
+    ``x -> action`` for ``ras_torchrl.rollout.rollout``. The learned one is
+    ``ras_torchrl.policy.SwitchingPolicy``.
 
     The disturbance minimizes the value the active control maximizes, for the control actually
     played; called on the same tensor right after ``control`` it reuses that control.

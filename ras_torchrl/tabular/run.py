@@ -24,7 +24,7 @@ def _trajectory(solution, start, steps):
     if not bool(policies.value_at(solution, "V", x0)[0] > 0):
         nodes = solution.grid.points()[solution.ras_set]
         x0 = nodes[(nodes - x0).norm(dim=-1).argmin()][None]
-    pi = policies.SwitchingPolicy(solution)
+    pi = policies.GridSwitchingPolicy(solution)
     states = rollout(solution.problem, x0, pi.control, pi.disturbance, steps)
     stay = (policies.h_g(solution, states[:, 0]) > 0).nonzero()
     success = bool(ras_task_success(solution.problem, states)[0])

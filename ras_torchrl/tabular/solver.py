@@ -134,7 +134,7 @@ def solve(
 
     def rule(name, cap, cap_fn, floor, margin_form=False):
         return TargetRule(
-            name, cap, cap_fn, floor, gamma, discount_positive=not margin_form, start_from_above=margin_form
+            name, cap, cap_fn, floor, gamma, "positive" if margin_form else None, start_from_above=margin_form
         )
 
     conv = {}
