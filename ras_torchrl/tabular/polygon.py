@@ -215,11 +215,22 @@ def _not_nested(inner: list[np.ndarray], outer: list[np.ndarray]) -> float:
 def viability_kernel(problem, tolerance: float = 1e-10, max_iterations: int = 20000) -> Recursion:
     """AS for the double integrator: ``K_{k+1} = K_0 ∩ Pre(K_k)``, ``K_0 = T ∩ C``, until the area
     changes by at most ``tolerance``."""
-    game = double_integrator_game(problem)
     c, r, dom = problem.target_center, problem.target_radius, problem.domain
     if abs(problem.obstacle_center - c) < problem.obstacle_radius + r:
         raise ValueError("the polygon oracle needs the obstacle apart from the target (T ∩ C convex)")
     k0 = box(max(c - r, -dom), min(c + r, dom), -dom, dom)
+    return robust_kernel(double_integrator_game(problem), k0, tolerance, max_iterations)
+
+
+def robust_kernel(
+    game: LinearGame, k0: np.ndarray, tolerance: float = 1e-10, max_iterations: int = 20000
+) -> Recursion:
+    """The robust control-invariant kernel of a convex polygon ``K_0`` under ``game``:
+    ``K_{k+1} = K_0 ∩ Pre(K_k)`` until the area changes by at most ``tolerance``.
+
+    Every iterate contains the kernel; a final iterate with ``checks["not_invariant"] == 0``
+    (``K ⊆ Pre(K)``) is also inside it, so it is the kernel exactly.
+    """
     polys, converged = _iterate(lambda s: intersect(k0, game.pre(s)), k0, tolerance, max_iterations)
     kernel = polys[-1]
     checks = {
