@@ -7,6 +7,11 @@ For each problem and critic (``value``, ``q``), at the problem's CPU-default siz
 the whole stage-H loop (collector, replay buffer, losses, optimizers, soft update), and the rate
 of the switching policy ``pi_RAS`` on one state at a time (the paper reports 1,366 Hz for the
 harvester and 963 Hz for the VTOL on an RTX A6000 workstation). Medians of ``--repeats`` runs.
+
+``--compile``: instead, the value-critic stage-H loop of ``--updates`` updates eager and with
+``algo.compile=true`` (``torch.compile`` of the losses), end to end, compile time included:
+seconds of the first update (the compile), the steady rate after it, the whole loop's time, and
+the number of updates from which compiling pays off.
 """
 
 from __future__ import annotations
@@ -28,12 +33,13 @@ from ras_torchrl.trainer import StageTrainer
 CONF = Path(__file__).resolve().parents[1] / "conf"
 
 
-def algo_config(problem: str, critic: str, updates: int):
+def algo_config(problem: str, critic: str, updates: int, compile_: bool = False):
     cfg = OmegaConf.merge(
         OmegaConf.load(CONF / "algo" / "ddpg.yaml"),
         OmegaConf.load(CONF / "tuned" / f"ddpg_{problem}.yaml").algo,
     )
     cfg.critic = critic
+    cfg.compile = compile_
     cfg.stages.H.updates = updates
     cfg.collector.init_random_frames = cfg.stages.H.batch_size
     cfg.train.progress_bar = False
@@ -46,6 +52,27 @@ def loop_rate(problem: str, critic: str, updates: int) -> float:
         trainer = StageTrainer(get_problem(problem), "H", algo_config(problem, critic, updates), run_dir)
         trainer.train()
         return trainer.updates / trainer.train_seconds
+
+
+def compile_timing(problem: str, updates: int, compile_: bool) -> tuple[float, float, float]:
+    """``(first update s, steady upd/s after it, whole loop s)`` of the stage-H loop."""
+    with tempfile.TemporaryDirectory() as run_dir:
+        trainer = StageTrainer(
+            get_problem(problem), "H", algo_config(problem, "value", updates, compile_), run_dir
+        )
+        stamps = []
+        update = trainer.update
+
+        def timed_update():
+            out = update()
+            stamps.append(time.perf_counter())
+            return out
+
+        trainer.update = timed_update
+        start = time.perf_counter()
+        trainer.train()
+        first = stamps[0] - start
+        return first, (len(stamps) - 1) / (stamps[-1] - stamps[0]), time.perf_counter() - start
 
 
 def policy_rate(problem: str, steps: int = 2000) -> float:
@@ -68,7 +95,22 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--updates", type=int, default=300)
     parser.add_argument("--problems", nargs="+", default=list(PROBLEMS))
+    parser.add_argument("--compile", action="store_true", help="eager vs torch.compile, end to end")
     args = parser.parse_args()
+    if args.compile:
+        print(
+            f"torch {torch.__version__}, {torch.get_num_threads()} threads, {args.updates} updates, stage H"
+        )
+        print(f"{'problem':<18} {'mode':<8} {'1st update s':>12} {'upd/s after':>12} {'loop s':>8}")
+        for name in args.problems:
+            rows = {m: compile_timing(name, args.updates, m == "compiled") for m in ("eager", "compiled")}
+            for mode, (first, rate, total) in rows.items():
+                print(f"{name:<18} {mode:<8} {first:>12.1f} {rate:>12.1f} {total:>8.1f}", flush=True)
+            (fe, re_, _), (fc, rc, _) = rows["eager"], rows["compiled"]
+            gain = 1 / re_ - 1 / rc  # seconds saved per update once compiled
+            even = (fc - fe) / gain if gain > 0 else float("inf")
+            print(f"{name:<18} compiling pays off after {even:,.0f} updates", flush=True)
+        return
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, median of {args.repeats} runs")
     print(f"{'problem':<18} {'value: upd/s':>13} {'q: upd/s':>10} {'pi_RAS Hz':>10}")
     for name in args.problems:

@@ -13,23 +13,31 @@ reversed, so one backward pass makes ``pi_u`` ascend and ``pi_d`` descend the sa
 Stabilisers (README, "Stabilising stage V"): a critic ensemble whose lowest member is ``W``
 (twin critics for 2, see :mod:`ras_torchrl.networks`); target-policy smoothing (clipped Gaussian
 noise on the target actors' actions, as TD3); and LCRL's TD-error-weighted critic loss
-``|delta| * dist(W, y)``. The trainer may change ``gamma`` between updates (a discount schedule).
+``|delta| * dist(W, y)``. The trainer may change ``gamma`` between updates (a discount schedule,
+``loss.gamma.fill_(...)``).
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictParams
+from tensordict.utils import NestedKey, unravel_key
 from torchrl.objectives import LossModule
 from torchrl.objectives.utils import distance_loss, hold_out_net
 
 from envs import Problem
 
-from .networks import CONTROL_OBS, combine_members
+from .networks import combine_members
 from .targets import TargetRule, bellman_target
 
 LOSS_FUNCTIONS = ("l2", "l1", "smooth_l1")
+
+
+def _tuple(key: NestedKey) -> tuple:
+    return (key,) if isinstance(key, str) else tuple(key)
 
 
 def reverse_gradient(x: torch.Tensor) -> torch.Tensor:
@@ -50,7 +58,28 @@ class MaxMinDDPGLoss(LossModule):
         td_weighted: weight each state's critic loss by its ``|TD error|`` (LCRL).
         target_noise, target_noise_clip: std and clip of the target actors' smoothing noise, as
             fractions of each action box's half-width (0: no smoothing).
+
+    The batch's keys are those of TorchRL's PettingZoo layout by default; ``set_keys(...)`` plugs
+    in another (e.g. ``observation=("agents", "observation")``). ``loss_value`` writes each state's
+    ``|TD error|`` at the ``priority`` key, for a ``PrioritizedReplayBuffer``, and weights the loss
+    by ``priority_weight`` where the batch has it.
     """
+
+    @dataclass
+    class _AcceptedKeys:
+        """The batch keys the loss reads (``set_keys(name=key)`` changes them)."""
+
+        observation: NestedKey = ("control", "observation")
+        control_action: NestedKey = ("control", "action")
+        disturbance_action: NestedKey = ("disturbance", "action")
+        target_margin: NestedKey = ("control", "info", "target_margin")
+        safety_margin: NestedKey = ("control", "info", "safety_margin")
+        priority: NestedKey = "td_error"
+        priority_weight: NestedKey = "priority_weight"
+
+    tensor_keys: _AcceptedKeys
+    default_keys = _AcceptedKeys
+    out_keys = ["loss_value", "loss_actor", "pred_value", "target_value"]
 
     control_actor: TensorDictModule
     disturbance_actor: TensorDictModule
@@ -91,9 +120,21 @@ class MaxMinDDPGLoss(LossModule):
         self.rule = rule
         self.problem = problem
         self.critic_type = critic_type
-        self.gamma = float(gamma)
+        #: the discount, a buffer so a schedule can change it in place (no recompile under torch.compile)
+        self.register_buffer("gamma", torch.tensor(float(gamma)), persistent=False)
         self.loss_function, self.td_weighted = loss_function, bool(td_weighted)
         self.target_noise, self.target_noise_clip = float(target_noise), float(target_noise_clip)
+        self._set_in_keys()
+
+    def _set_in_keys(self) -> None:
+        k = self.tensor_keys
+        keys = [k.observation, k.target_margin, k.safety_margin]
+        if self.critic_type == "q":
+            keys += [k.control_action, k.disturbance_action, ("next", *_tuple(k.observation))]
+        self.in_keys = [unravel_key(key) for key in keys]
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        self._set_in_keys()  # no value estimator: the targets are the stage's own (TargetRule)
 
     # ----------------------------------------------------------------- pieces
     # The online modules hold the online parameters (shared with ``*_params``); only the target
@@ -125,9 +166,9 @@ class MaxMinDDPGLoss(LossModule):
 
     def next_value(self, td: TensorDictBase) -> torch.Tensor:
         """Target-network estimate of ``max_u min_d W(f(x, u, d))``, shape ``[B, 1]``."""
-        x = td.get(CONTROL_OBS)
+        x = td.get(self.tensor_keys.observation)
         if self.critic_type == "q":
-            x = td.get(("next", *CONTROL_OBS))
+            x = td.get(("next", *_tuple(self.tensor_keys.observation)))
         u = self._act(x, "control", target=True)
         d = self._act(x, "disturbance", target=True)
         return combine_members(self._critic_value(x, u, d, target=True)).squeeze(-1)
@@ -135,31 +176,39 @@ class MaxMinDDPGLoss(LossModule):
     def value(self, td: TensorDictBase) -> torch.Tensor:
         """The online critic's members at the batch, ``[B, n]``: ``Q(x, u, d)`` of the stored
         actions, or ``V(x)``."""
-        x = td.get(CONTROL_OBS)
+        k = self.tensor_keys
+        x = td.get(k.observation)
         if self.critic_type == "q":
-            u, d = td.get(("control", "action")), td.get(("disturbance", "action"))
-            return self._critic_value(x, u, d)
+            return self._critic_value(x, td.get(k.control_action), td.get(k.disturbance_action))
         return self._critic_value(x, None, None)
 
     # ----------------------------------------------------------------- losses
-    def loss_critic(self, td: TensorDictBase) -> tuple[torch.Tensor, dict]:
+    def loss_value(self, td: TensorDictBase) -> tuple[torch.Tensor, dict]:
+        """The critic's regression on the stage's Bellman target (written back: ``|TD error|``)."""
+        k = self.tensor_keys
         with torch.no_grad():
-            avoid, reach = self.rule(td)
+            avoid, reach = self.rule(td.get(k.observation), td.get(k.target_margin), td.get(k.safety_margin))
             target = bellman_target(avoid, reach, self.next_value(td), self.gamma, self.rule.undiscounted)
-        pred = self.value(td)  # [B, n]
+        pred = self.value(td)  # [*B, members]
         target = target.unsqueeze(-1).expand_as(pred)
         loss = distance_loss(pred, target, self.loss_function)
+        delta = (pred - target).detach().abs()
         if self.td_weighted:
-            loss = loss * (pred - target).detach().abs()
-        return loss.mean(), {"value_mean": pred.detach().mean(), "target_mean": target.mean()}
+            loss = loss * delta
+        td.set(k.priority, delta.reshape(*td.shape, -1).mean(-1))
+        weights = self._maybe_get_priority_weight(td)
+        if weights is not None:
+            loss = loss * weights.reshape(*weights.shape, *([1] * (loss.ndim - weights.ndim)))
+        return loss.mean(), {"pred_value": pred.detach().mean(), "target_value": target.mean()}
 
-    def loss_actors(self, td: TensorDictBase) -> torch.Tensor:
-        x = td.get(CONTROL_OBS).detach()
+    def loss_actor(self, td: TensorDictBase) -> torch.Tensor:
+        """``-W(x, pi_u(x), pi_d(x))``: ``pi_u`` ascends the frozen critic, ``pi_d`` descends it."""
+        x = td.get(self.tensor_keys.observation).detach()
         u = self._act(x, "control")
         d = reverse_gradient(self._act(x, "disturbance"))
         with hold_out_net(self.critic):  # the critic is a fixed landscape for the actors
             return -combine_members(self._critic_value(x, u, d)).mean()
 
     def forward(self, td: TensorDictBase) -> TensorDict:
-        loss_critic, info = self.loss_critic(td)
-        return TensorDict({"loss_critic": loss_critic, "loss_actors": self.loss_actors(td), **info}, [])
+        loss_value, info = self.loss_value(td)
+        return TensorDict({"loss_value": loss_value, "loss_actor": self.loss_actor(td), **info}, [])

@@ -18,6 +18,7 @@ from omegaconf import DictConfig
 from envs import Problem
 
 from .checkpoint import CheckpointError, load_stage, write_json
+from .data import prioritized_replay_available
 from .evaluate import SetEvaluator, check_adversaries, evaluate_claims
 from .figures import learned_sets_figure
 from .logger import WANDB_MODES, make_logger
@@ -54,6 +55,11 @@ def validate(cfg: DictConfig) -> None:
         raise ValueError("algo.target_smoothing.noise and .clip must be >= 0")
     if not 0.0 <= algo.gamma_anneal_fraction <= 1.0:
         raise ValueError(f"algo.gamma_anneal_fraction must be in [0, 1], got {algo.gamma_anneal_fraction}")
+    if algo.replay_buffer.prioritized and not prioritized_replay_available():
+        raise ValueError(
+            "algo.replay_buffer.prioritized=true needs torchrl's compiled segment trees, which do not "
+            f"load with torch {torch.__version__} (a torchrl wheel built for another torch); use false"
+        )
     if algo.optim.lr_end_factor <= 0:
         raise ValueError(f"algo.optim.lr_end_factor must be > 0, got {algo.optim.lr_end_factor}")
     for key in ("num_envs", "frames_per_batch", "updates_per_batch"):

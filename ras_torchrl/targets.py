@@ -32,14 +32,11 @@ for V and RA, so critics start above (H) or below (V, RA) every value and iterat
 from __future__ import annotations
 
 import torch
-from tensordict import TensorDictBase
 from torch import nn
 
 from .reachability import bellman_target as bellman_target  # one backup for this and the grid solver
 
 STAGES = ("H", "V", "RA")
-TARGET_MARGIN = ("control", "info", "target_margin")
-SAFETY_MARGIN = ("control", "info", "safety_margin")
 
 
 def transform_hg(h: torch.Tensor, g: torch.Tensor, threshold: float = 0.0) -> torch.Tensor:
@@ -53,7 +50,7 @@ def transform_hg(h: torch.Tensor, g: torch.Tensor, threshold: float = 0.0) -> to
 
 
 class TargetRule(nn.Module):
-    """``(avoid(x), reach(x))`` of a stage, read from the batch's margins at ``x``.
+    """``(avoid(x), reach(x))`` of a stage, from the margins at ``x``.
 
     Args:
         stage: ``"H"``, ``"V"`` or ``"RA"``.
@@ -92,13 +89,13 @@ class TargetRule(nn.Module):
             return float(problem.gbar(x).max())
         return float(torch.minimum(problem.safety_margin(x), problem.target_margin(x)).min())
 
-    def forward(self, td: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
-        g = td.get(TARGET_MARGIN)
-        l = td.get(SAFETY_MARGIN)
+    def forward(self, x: torch.Tensor, g: torch.Tensor, l: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(avoid, reach)`` at states ``x`` with target margins ``g`` and safety margins ``l``
+        (``g``, ``l``: ``x.shape[:-1]``)."""
         if self.stage == "H":
             return torch.minimum(g, l), torch.full_like(g, -torch.inf)
         if self.stage == "RA":
             return l, g
         with torch.no_grad():
-            h = self.h_value(td.get(("control", "observation"))).squeeze(-1)
+            h = self.h_value(x).squeeze(-1)
         return l, transform_hg(h, g, self.hg_threshold)

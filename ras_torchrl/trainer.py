@@ -94,6 +94,10 @@ class StageTrainer:
             target_noise_clip=cfg.target_smoothing.clip,
         ).to(self.device)
         self.target_updater = SoftUpdate(self.loss, tau=self.stage_cfg.tau)
+        # torch.compile of the two loss computations (the backward passes and optimiser steps
+        # stay eager); off by default: see benchmarks/training_throughput.py --compile
+        compiled = torch.compile if cfg.compile else (lambda fn: fn)
+        self._loss_value, self._loss_actor = compiled(self.loss.loss_value), compiled(self.loss.loss_actor)
         opt = cfg.optim
         # fused Adam: one kernel per step instead of one per parameter (faster on CPU and CUDA)
         self.optimizers = {
@@ -111,7 +115,11 @@ class StageTrainer:
             seed,
         )
         self.policy = make_exploration_policy(self.env, self.nets.control, self.nets.disturbance, col.sigma)
-        self.buffer = make_replay_buffer(cfg.replay_buffer.size, self.stage_cfg.batch_size, self.device)
+        rb = cfg.replay_buffer
+        self.prioritized = bool(rb.prioritized)
+        self.buffer = make_replay_buffer(
+            rb.size, self.stage_cfg.batch_size, self.device, rb.alpha if self.prioritized else None, rb.beta
+        )
         self.updates, self.frames, self.train_seconds = 0, 0, 0.0
         self.best_score, self.done = -float("inf"), False
         self.last_metrics: dict = {}
@@ -178,8 +186,8 @@ class StageTrainer:
         count alone, so a resumed run follows the same schedule)."""
         progress = self.updates / max(int(self.stage_cfg.updates), 1)
         fraction = float(self.cfg.gamma_anneal_fraction)
-        self.loss.gamma = annealed_gamma(
-            self.gamma_start, self.gamma, progress / fraction if fraction > 0 else 1.0
+        self.loss.gamma.fill_(
+            annealed_gamma(self.gamma_start, self.gamma, progress / fraction if fraction > 0 else 1.0)
         )
         factor = 1.0 + (float(self.cfg.optim.lr_end_factor) - 1.0) * min(progress, 1.0)
         for name, opt in self.optimizers.items():
@@ -190,15 +198,17 @@ class StageTrainer:
     def update(self) -> dict:
         self._schedule()
         batch = self.buffer.sample().to(self.device)
-        loss_critic, info = self.loss.loss_critic(batch)
-        if not torch.isfinite(loss_critic):
+        loss_value, info = self._loss_value(batch)
+        if not torch.isfinite(loss_value):
             raise FloatingPointError(f"stage {self.stage}: non-finite critic loss at update {self.updates}")
-        self._step(("critic",), loss_critic)
-        out = {"loss_critic": loss_critic.detach(), "gamma": torch.tensor(self.loss.gamma), **info}
+        self._step(("critic",), loss_value)
+        if self.prioritized:
+            self.buffer.update_tensordict_priority(batch)  # the loss wrote each state's |TD error|
+        out = {"loss_value": loss_value.detach(), "gamma": self.loss.gamma.clone(), **info}
         if self.updates % self.cfg.optim.actor_update_interval == 0:
-            loss_actors = self.loss.loss_actors(batch)
-            self._step(("control", "disturbance"), loss_actors)
-            out["loss_actors"] = loss_actors.detach()
+            loss_actor = self._loss_actor(batch)
+            self._step(("control", "disturbance"), loss_actor)
+            out["loss_actor"] = loss_actor.detach()
         self.target_updater.step()
         self.updates += 1
         return out

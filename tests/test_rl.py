@@ -16,6 +16,15 @@ from ras_torchrl.targets import TargetRule, bellman_target, transform_hg
 NET = {"actor_hidden": [16], "critic_hidden": [32, 32], "activation": "silu"}
 
 
+def margins(td):
+    """``(x, g, l)`` of a batch in the env's layout, the arguments of a ``TargetRule``."""
+    return (
+        td["control", "observation"],
+        td["control", "info", "target_margin"],
+        td["control", "info", "safety_margin"],
+    )
+
+
 def batch(problem, x, u=None, d=None, x_next=None):
     """A transition batch in the env's layout for states ``x [B, n]``."""
     B = x.shape[0]
@@ -57,18 +66,18 @@ def test_bellman_target_rules_on_hand_made_batch():
     torch.testing.assert_close(td["control", "info", "safety_margin"], l)
     nxt = torch.tensor([-0.3, 0.4, 0.9, 0.1])[:, None]
     gamma = 0.9
-    a, r = TargetRule("H")(td)
+    a, r = TargetRule("H")(*margins(td))
     torch.testing.assert_close(
         bellman_target(a, r, nxt, gamma), torch.minimum(torch.minimum(g, l), gamma * nxt)
     )
-    a, r = TargetRule("RA")(td)
+    a, r = TargetRule("RA")(*margins(td))
     torch.testing.assert_close(
         bellman_target(a, r, nxt, gamma), torch.minimum(l, torch.maximum(g, gamma * nxt))
     )
     h = Const(
         lambda x: torch.where(x[..., 0].abs() < 0.6, torch.zeros_like(x[..., 0]), -torch.ones_like(x[..., 0]))
     )
-    a, r = TargetRule("V", h, hg_threshold=0.01)(td)
+    a, r = TargetRule("V", h, hg_threshold=0.01)(*margins(td))
     hg = torch.tensor([0.5, -1.0, -1.0, 0.8])[:, None]  # H_g = g in the kernel (|x1| < 0.6), else H
     torch.testing.assert_close(r, hg)
     torch.testing.assert_close(
@@ -112,12 +121,12 @@ def test_critic_loss_fits_the_bellman_target(critic):
     x = p.sample(256, generator=torch.Generator().manual_seed(1))
     td = batch(p, x, u=p.sample_low.new_ones(256, 1), d=-p.sample_low.new_ones(256, 1))
     with torch.no_grad():
-        a, r = loss.rule(td)
+        a, r = loss.rule(*margins(td))
         target = bellman_target(a, r, loss.next_value(td), 0.95, loss.rule.undiscounted)  # target nets fixed
     opt = torch.optim.Adam(nets.critic.parameters(), lr=3e-3)
     first = None
     for _ in range(300):
-        lc, _ = loss.loss_critic(td)
+        lc, _ = loss.loss_value(td)
         first = first if first is not None else lc.item()
         opt.zero_grad()
         lc.backward()
@@ -144,7 +153,7 @@ def test_actor_loss_makes_control_ascend_and_disturbance_descend(critic):
     critic_before = [q.clone() for q in nets.critic.parameters()]
     opt = torch.optim.Adam(params, lr=1e-2)
     for _ in range(50):
-        la = loss.loss_actors(td)
+        la = loss.loss_actor(td)
         opt.zero_grad()
         la.backward()
         opt.step()
@@ -248,10 +257,10 @@ def test_td_weighted_loss_and_target_smoothing():
         nets.control, nets.disturbance, nets.critic, TargetRule("H"), p, "value", td_weighted=True
     )
     with torch.no_grad():
-        a, r = plain.rule(td)
+        a, r = plain.rule(*margins(td))
         delta = plain.value(td).squeeze(-1) - bellman_target(a, r, plain.next_value(td), 0.95, "positive")
-        torch.testing.assert_close(plain.loss_critic(td)[0], delta.pow(2).mean())
-        torch.testing.assert_close(weighted.loss_critic(td)[0], delta.abs().pow(3).mean())
+        torch.testing.assert_close(plain.loss_value(td)[0], delta.pow(2).mean())
+        torch.testing.assert_close(weighted.loss_value(td)[0], delta.abs().pow(3).mean())
     smooth = MaxMinDDPGLoss(
         nets.control, nets.disturbance, nets.critic, TargetRule("H"), p, "value", target_noise=5.0
     )
@@ -263,7 +272,9 @@ def test_td_weighted_loss_and_target_smoothing():
     assert ((noisy - clean).abs() <= 0.5 * half + 1e-6).all()  # clipped at half the half-width
     assert (noisy - clean).abs().mean() > 0.1 * half.mean()
     with pytest.raises(ValueError, match="valid: l2, l1, smooth_l1"):
-        MaxMinDDPGLoss(nets.control, nets.disturbance, nets.critic, TargetRule("H"), p, "value", loss_function="x")
+        MaxMinDDPGLoss(
+            nets.control, nets.disturbance, nets.critic, TargetRule("H"), p, "value", loss_function="x"
+        )
 
 
 def test_discount_schedule_moves_one_minus_gamma_geometrically():
@@ -275,3 +286,64 @@ def test_discount_schedule_moves_one_minus_gamma_geometrically():
     assert annealed_gamma(0.9, 0.99, 0.5) == pytest.approx(1 - (0.1 * 0.01) ** 0.5)
     values = [annealed_gamma(0.9, 0.99, s / 10) for s in range(11)]
     assert values == sorted(values)
+
+
+def test_loss_keys_plug_in_another_layout_and_write_the_td_error():
+    torch.manual_seed(0)
+    p = get_problem("double_integrator")
+    nets = StageNetworks(p, {"critic": "q", **NET})
+    nn.init.normal_(nets.critic.module.net[-1].weight)
+    loss = MaxMinDDPGLoss(nets.control, nets.disturbance, nets.critic, TargetRule("RA"), p, "q")
+    assert ("control", "info", "target_margin") in loss.in_keys and (
+        "next",
+        "control",
+        "observation",
+    ) in loss.in_keys
+    td = batch(p, p.sample(128, generator=torch.Generator().manual_seed(4)))
+    expected = loss.loss_value(td)[0]
+    assert td["td_error"].shape == (128,) and (td["td_error"] >= 0).all() and td["td_error"].max() > 0
+    other = TensorDict(
+        {
+            "agents": {"obs": td["control", "observation"], "u": td["control", "action"]},
+            "adversary": {"d": td["disturbance", "action"]},
+            "g": td["control", "info", "target_margin"],
+            "l": td["control", "info", "safety_margin"],
+            "next": {"agents": {"obs": td["next", "control", "observation"]}},
+        },
+        [128],
+    )
+    loss.set_keys(
+        observation=("agents", "obs"),
+        control_action=("agents", "u"),
+        disturbance_action=("adversary", "d"),
+        target_margin="g",
+        safety_margin="l",
+        priority="prio",
+    )
+    assert ("next", "agents", "obs") in loss.in_keys
+    torch.testing.assert_close(loss.loss_value(other)[0], expected)
+    torch.testing.assert_close(other["prio"], td["td_error"])
+    with pytest.raises(ValueError, match="not an accepted tensordict key"):
+        loss.set_keys(reward="r")
+
+
+def test_prioritized_replay_takes_the_written_td_error():
+    from ras_torchrl.data import make_replay_buffer, prioritized_replay_available
+
+    if not prioritized_replay_available():
+        pytest.skip("torchrl's compiled segment trees do not load against this torch build")
+    torch.manual_seed(0)
+    p = get_problem("double_integrator")
+    nets = StageNetworks(p, {"critic": "value", **NET})
+    nn.init.normal_(nets.critic.module.net[-1].weight)
+    loss = MaxMinDDPGLoss(nets.control, nets.disturbance, nets.critic, TargetRule("RA"), p, "value")
+    buffer = make_replay_buffer(1000, 64, "cpu", alpha=1.0, beta=0.4)
+    buffer.extend(batch(p, p.sample(128, generator=torch.Generator().manual_seed(4))))
+    sample = buffer.sample()
+    assert "priority_weight" in sample.keys()
+    loss.loss_value(sample)
+    buffer.update_tensordict_priority(sample)  # the written |TD error| becomes the priority
+    i = int(sample["index"][0])
+    assert buffer.sampler._sum_tree[i] == pytest.approx(
+        float(sample["td_error"][0]) + buffer.sampler._eps, rel=1e-3
+    )

@@ -29,6 +29,9 @@ target_smoothing:
 # discount schedule: a stage with stages.<S>.gamma_start anneals 1 - gamma geometrically from
 # 1 - gamma_start to 1 - gamma over this fraction of its updates
 gamma_anneal_fraction: 0.5
+# torch.compile the loss computations of every update (compile time ~1-4 min per stage on a CPU;
+# benchmarks/training_throughput.py --compile measures whether it pays off end to end)
+compile: false
 optim:
   critic_lr: 1.0e-3
   actor_lr: 3.0e-4
@@ -43,6 +46,10 @@ collector:
   sigma: 0.1                 # exploration noise, fraction of each box's half-width
 replay_buffer:
   size: 500000
+  # prioritized replay by the critic's |TD error| (TorchRL's TensorDictPrioritizedReplayBuffer)
+  prioritized: false
+  alpha: 0.6
+  beta: 0.4
 # per stage: gradient updates, batch size, soft-update rate of the target networks, episode length,
 # the fraction of resets drawn inside the target set T, and the discount (null: algo.gamma; the
 # sets {H >= 0}, {V > 0} do not depend on it, but a reach value gamma^t g(x_t) must stay above the
