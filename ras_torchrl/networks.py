@@ -14,9 +14,12 @@ problem's sampling box to about [-1, 1], angles as (cos, sin).
 
 from __future__ import annotations
 
+import functools
+
 import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
+from torchrl.modules import MLP, ValueOperator
 
 from envs import Problem
 
@@ -67,7 +70,7 @@ class EnsembleLinear(nn.Module):
     """``n`` independent linear layers at once: ``[n, B, in] -> [n, B, out]`` (one batched matmul);
     each member is initialised like ``nn.Linear``."""
 
-    def __init__(self, n: int, in_features: int, out_features: int):
+    def __init__(self, in_features: int, out_features: int, bias: bool = True, *, n: int):
         super().__init__()
         members = [nn.Linear(in_features, out_features) for _ in range(n)]
         self.weight = nn.Parameter(torch.stack([m.weight.detach().T for m in members]))
@@ -77,21 +80,20 @@ class EnsembleLinear(nn.Module):
         return torch.baddbmm(self.bias, x, self.weight)
 
 
-def mlp(
-    in_features: int, out_features: int, hidden: list[int], activation: str, ensemble: int = 1
-) -> nn.Sequential:
-    """An MLP; with ``ensemble = n > 1``, ``n`` independent ones mapping ``[n, B, in] -> [n, B, out]``."""
+def mlp(in_features: int, out_features: int, hidden: list[int], activation: str, ensemble: int = 1) -> MLP:
+    """TorchRL's ``MLP``; with ``ensemble = n > 1``, ``n`` independent ones mapping
+    ``[n, B, in] -> [n, B, out]``."""
     if activation not in ACTIVATIONS:
         raise ValueError(f"unknown activation {activation!r}; valid: {', '.join(ACTIVATIONS)}")
     if ensemble < 1:
         raise ValueError(f"ensemble must be >= 1, got {ensemble}")
-    linear = nn.Linear if ensemble == 1 else (lambda i, o: EnsembleLinear(ensemble, i, o))
-    layers: list[nn.Module] = []
-    for width in hidden:
-        layers += [linear(in_features, int(width)), ACTIVATIONS[activation]()]
-        in_features = int(width)
-    layers.append(linear(in_features, out_features))
-    return nn.Sequential(*layers)
+    return MLP(
+        in_features=in_features,
+        out_features=out_features,
+        num_cells=[int(w) for w in hidden],
+        activation_class=ACTIVATIONS[activation],
+        layer_class=nn.Linear if ensemble == 1 else functools.partial(EnsembleLinear, n=ensemble),
+    )
 
 
 def critic_members(net: nn.Module, z: torch.Tensor, ensemble: int) -> torch.Tensor:
@@ -185,13 +187,13 @@ def make_critic(
     ensemble: int = 1,
 ) -> TensorDictModule:
     if critic == "q":
-        return TensorDictModule(
+        return ValueOperator(
             QCritic(problem, hidden, activation, init_value, ensemble),
             in_keys=[CONTROL_OBS, CONTROL_ACTION, DISTURBANCE_ACTION],
             out_keys=["state_action_value"],
         )
     if critic == "value":
-        return TensorDictModule(
+        return ValueOperator(
             ValueCritic(problem, hidden, activation, init_value, ensemble),
             in_keys=[CONTROL_OBS],
             out_keys=["state_value"],

@@ -234,7 +234,7 @@ def test_critic_ensemble_value_is_its_lowest_member():
     p = get_problem("vtol")
     for critic in ("value", "q"):
         nets = StageNetworks(p, {"critic": critic, **NET, "ensemble": 2})
-        for layer in nets.critic.module.net[::2]:
+        for layer in [m for m in nets.critic.module.net if hasattr(m, "weight")]:
             nn.init.normal_(layer.weight)  # critics start constant: give the members distinct slopes
         x = p.sample(64, generator=torch.Generator().manual_seed(0))
         args = (x,) if critic == "value" else (x, nets.control_policy(x), nets.disturbance_policy(x))
