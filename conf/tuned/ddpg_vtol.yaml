@@ -1,7 +1,10 @@
 # @package _global_
-# VTOL (18-D), CPU default: runs end to end on a CPU; see the README for what it reaches.
+# VTOL (18-D), CPU default: stage=all within 60 min on 2 cores (README). Stages V and RA use the
+# paper's discounted value: in margin form V collapsed after 4-8k updates (the claimed set grew
+# while its precision fell), the discounted V kept improving to 30k (README, "Stabilising stage V").
 algo:
+  reach_margin_form: false
   stages:
     H: {updates: 10000, tau: 0.01}
-    V: {updates: 5000, tau: 0.02}
-    RA: {updates: 4000, tau: 0.02}
+    V: {updates: 30000, tau: 0.02}
+    RA: {updates: 10000, tau: 0.02}
