@@ -3,19 +3,22 @@ evaluate, checkpoint. The stage only changes the loss's target rule."""
 
 from __future__ import annotations
 
+import json
 import logging
+import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 import torch
 from omegaconf import DictConfig
+from tensordict import TensorDict
 from torchrl.objectives import SoftUpdate
 from tqdm.auto import tqdm
 
 from envs import Problem
 
-from .checkpoint import load_checkpoint, save_checkpoint, stage_checkpoint_path
+from .checkpoint import load_checkpoint, save_checkpoint, stage_checkpoint_path, write_json
 from .data import make_collector, make_env, make_exploration_policy, make_replay_buffer, transitions
 from .loss import MaxMinDDPGLoss
 from .networks import StageNetworks
@@ -124,6 +127,11 @@ class StageTrainer:
         self.best_score, self.done = -float("inf"), False
         self.last_metrics: dict = {}
         self.best_metrics: dict = {}
+        #: ``train.exact_resume``: the replay buffer and the collector's state go with ``last``
+        self.exact_resume = bool(cfg.train.exact_resume)
+        self.collector = None
+        self.batch_updates = 0  # updates done on the collector's latest batch
+        self._resumed: dict | None = None  # RNG and collector state, applied once the collector exists
         if resume and stage_checkpoint_path(self.run_dir, stage).is_file():
             self._restore(load_checkpoint(stage_checkpoint_path(self.run_dir, stage), problem.name, stage))
 
@@ -142,6 +150,8 @@ class StageTrainer:
             "metrics": self.last_metrics,
             "best_metrics": self.best_metrics,
             "rng": {"torch": torch.get_rng_state(), "env": self.env.rng.get_state()},
+            "batch_updates": self.batch_updates,
+            "collector": self._collector_state(),
             "hg_threshold": float(self.cfg.hg_threshold),
             "gamma": self.gamma,
             "provenance": self.provenance,
@@ -160,12 +170,68 @@ class StageTrainer:
         self.updates, self.frames, self.train_seconds = c["updates"], c["frames"], c["train_seconds"]
         self.best_score, self.done = ckpt["best_score"], ckpt["done"]
         self.last_metrics, self.best_metrics = ckpt["metrics"], ckpt["best_metrics"]
+        self._resumed = ckpt
+        if self.exact_resume:
+            self._load_buffer(ckpt)
+        log.info("stage %s: resumed at update %d", self.stage, self.updates)
+
+    def _collector_state(self) -> dict | None:
+        """TorchRL's collector state (frames, iterations) and its carrier (the envs' current
+        states mid-episode), with ``train.exact_resume`` only."""
+        if not self.exact_resume or self.collector is None:
+            return None
+        state = self.collector.state_dict()
+        state.pop("policy_state_dict", None)  # the networks are saved already
+        return {"state": state, "carrier": self.collector._carrier.to_dict()}
+
+    def _buffer_dir(self) -> Path:
+        return stage_checkpoint_path(self.run_dir, self.stage, "buffer").with_suffix("")
+
+    def _save_buffer(self) -> None:
+        """``buffer.dumps`` into a temporary directory, then swapped in: a crash leaves the previous
+        one (its ``updates`` stamp tells which checkpoint it belongs to)."""
+        final = self._buffer_dir()
+        tmp, old = final.with_name(f".{final.name}.tmp"), final.with_name(f".{final.name}.old")
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir(parents=True)
+        self.buffer.dumps(tmp)
+        write_json(tmp / "stamp.json", {"updates": self.updates})
+        if final.exists():
+            final.rename(old)
+        tmp.rename(final)
+        shutil.rmtree(old, ignore_errors=True)
+
+    def _load_buffer(self, ckpt: dict) -> None:
+        final = self._buffer_dir()
+        stamp = final / "stamp.json"
+        if not stamp.is_file() or json.loads(stamp.read_text())["updates"] != self.updates:
+            log.warning(
+                "stage %s: no replay buffer saved with update %d; it is refilled", self.stage, self.updates
+            )
+            self._resumed = {**ckpt, "collector": None}
+            return
+        self.buffer.loads(final)
+
+    def _apply_resumed(self) -> int:
+        """Restore RNG states (after the collector's first reset) and, with an exact resume, the
+        collector; returns the updates still due on the restored batch."""
+        ckpt, self._resumed = self._resumed, None
+        if ckpt is None:
+            return 0
         torch.set_rng_state(ckpt["rng"]["torch"])
         self.env.rng.set_state(ckpt["rng"]["env"])
-        log.info("stage %s: resumed at update %d", self.stage, self.updates)
+        if ckpt.get("collector") is None:
+            return 0
+        self.collector.load_state_dict(ckpt["collector"]["state"], strict=False)
+        carrier = self.collector._carrier
+        carrier.update(TensorDict(ckpt["collector"]["carrier"], carrier.batch_size, device=carrier.device))
+        self.batch_updates = ckpt["batch_updates"]
+        return int(self.cfg.collector.updates_per_batch) - self.batch_updates
 
     def save(self, which: str = "last") -> Path:
         path = stage_checkpoint_path(self.run_dir, self.stage, which)
+        if which == "last" and self.exact_resume:
+            self._save_buffer()
         save_checkpoint(path, self._payload())
         return path
 
@@ -241,13 +307,14 @@ class StageTrainer:
             log.info("stage %s already trained (%d updates)", self.stage, self.updates)
             self.done = True
             return self.best_metrics
-        collector = make_collector(
+        collector = self.collector = make_collector(
             self.env,
             self.policy,
             self.cfg.collector.frames_per_batch,
             self.cfg.collector.init_random_frames,
             self.device,
         )
+        due = self._apply_resumed()
         start = time.perf_counter()
         seconds_before = self.train_seconds
         pbar = tqdm(
@@ -257,30 +324,39 @@ class StageTrainer:
             dynamic_ncols=True,
             disable=not t.progress_bar,
         )
-        try:
-            for data in collector:
-                self.buffer.extend(transitions(data))
-                self.frames += data.numel()
-                if len(self.buffer) < self.cfg.collector.init_random_frames:
-                    continue
-                for _ in range(int(self.cfg.collector.updates_per_batch)):
-                    out = self.update()
-                    pbar.update(1)
-                    self.train_seconds = seconds_before + time.perf_counter() - start
-                    if self.updates % t.log_interval == 0:
-                        scalars = {k: v.item() for k, v in out.items()}
-                        pbar.set_postfix({k: f"{v:.3g}" for k, v in scalars.items() if k.startswith("loss")})
-                        self._log({**scalars, "frames": self.frames})
-                    if self.updates % t.eval_interval == 0 or self.updates >= total:
-                        self.evaluate()
-                    if self.updates >= total:
-                        break
-                    if self.updates % t.checkpoint_interval == 0:
-                        self.save("last")
+
+        def run_updates(n: int) -> bool:
+            """``n`` updates on the buffer (logging, evaluation, checkpoints); True when finished."""
+            for _ in range(n):
+                out = self.update()
+                self.batch_updates += 1
+                pbar.update(1)
+                self.train_seconds = seconds_before + time.perf_counter() - start
+                if self.updates % t.log_interval == 0:
+                    scalars = {k: v.item() for k, v in out.items()}
+                    pbar.set_postfix({k: f"{v:.3g}" for k, v in scalars.items() if k.startswith("loss")})
+                    self._log({**scalars, "frames": self.frames})
+                if self.updates % t.eval_interval == 0 or self.updates >= total:
+                    self.evaluate()
                 if self.updates >= total:
-                    break
+                    return True
+                if self.updates % t.checkpoint_interval == 0:
+                    self.save("last")
+            return False
+
+        try:
+            if not run_updates(due):  # an exact resume first finishes the restored batch
+                for data in collector:
+                    self.buffer.extend(transitions(data))
+                    self.frames += data.numel()
+                    self.batch_updates = 0
+                    if len(self.buffer) < self.cfg.collector.init_random_frames:
+                        continue
+                    if run_updates(int(self.cfg.collector.updates_per_batch)):
+                        break
         finally:
             collector.shutdown()
+            self.collector = None
             pbar.close()
         self.done = True
         self.save("last")

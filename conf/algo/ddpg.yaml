@@ -86,4 +86,8 @@ train:
   log_interval: 100
   eval_interval: 1000
   checkpoint_interval: 500
+  # resume=true continues as the same run: the replay buffer (TorchRL's dumps) and the collector's
+  # state (its state_dict and the envs' current states) are saved with every last checkpoint
+  # (README, "Run directory": the cost); false: the buffer is refilled on resume
+  exact_resume: false
   progress_bar: true
