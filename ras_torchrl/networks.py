@@ -229,19 +229,25 @@ class StageNetworks(nn.Module):
 
     def __init__(self, problem: Problem, config: dict, init_value: float = 0.0):
         super().__init__()
-        self.config = {
-            "critic": str(config["critic"]),
-            "actor_hidden": [int(w) for w in config["actor_hidden"]],
-            "critic_hidden": [int(w) for w in config["critic_hidden"]],
-            "activation": str(config["activation"]),
-            "ensemble": int(config.get("ensemble", 1)),
-        }
+        self.config = self.normalise(config)
         c = self.config
         self.control = make_control_actor(problem, c["actor_hidden"], c["activation"])
         self.disturbance = make_disturbance_actor(problem, c["actor_hidden"], c["activation"])
         self.critic = make_critic(
             problem, c["critic"], c["critic_hidden"], c["activation"], init_value, c["ensemble"]
         )
+
+    @staticmethod
+    def normalise(config: dict) -> dict:
+        """The plain-data network config (defaults filled in: checkpoints from before a key existed
+        compare equal to today's)."""
+        return {
+            "critic": str(config["critic"]),
+            "actor_hidden": [int(w) for w in config["actor_hidden"]],
+            "critic_hidden": [int(w) for w in config["critic_hidden"]],
+            "activation": str(config["activation"]),
+            "ensemble": int(config.get("ensemble", 1)),
+        }
 
     @property
     def critic_type(self) -> str:

@@ -158,7 +158,7 @@ class StageTrainer:
         }
 
     def _restore(self, ckpt: dict) -> None:
-        if ckpt["network_config"] != self.nets.config:
+        if StageNetworks.normalise(ckpt["network_config"]) != self.nets.config:
             raise ValueError(
                 f"cannot resume stage {self.stage}: checkpoint networks {ckpt['network_config']} differ "
                 f"from the configured {self.nets.config}"
