@@ -36,11 +36,32 @@ eval:
   n_inside: 1000
   n_outside: 1000
   steps: 500
-  # adversaries besides the learned stage-V disturbance (the paper's); figures get their name as
-  # suffix: bang_bang (a random vertex of the box every step), worst_case (every step, the sampled
-  # disturbance that minimises the learned value of the next state; see ras_torchrl/evaluate.py)
-  adversaries: [bang_bang, worst_case]
+  # adversaries besides the learned stage-V disturbance (the paper's), each against pi_RAS and the
+  # RA policy (ras_torchrl/adversaries.py); figures get their name as suffix, and "_strongest" all
+  # of them at once (a start succeeds only if it does against every adversary):
+  #   bang_bang      a random vertex of the box every step
+  #   worst_case     every step, the sampled disturbance that minimises the learned value of the next state
+  #   best_response  a fresh disturbance trained against the frozen control (stage-H then stage-V rule)
+  #   gradient       per start, an open-loop sequence optimised through the dynamics (falsification)
+  adversaries: [bang_bang, worst_case, best_response, gradient]
   worst_case_samples: 4  # uniform draws per step, besides the box's vertices and the learned actions
+  best_response:
+    # gradient updates per stage (H, then V) and per control policy; networks, optimiser, collector
+    # and the per-stage tau, discount and episodes are the run's algo.* settings
+    updates: 1000
+    batch_size: 256  # null: algo.stages.<H|V>.batch_size (cost per update grows with it)
+  gradient:
+    iterations: 10     # Adam steps per start; a start stops once falsified
+    restarts: 3        # the learned adversary's sequence, each box vertex held, then uniform and bang-bang
+    lr: 0.5            # Adam step, in units of the box's half-width (bang-bang optima: large steps)
+    # leading steps optimised (null: eval.steps); later steps keep the restart's sequence, and the
+    # whole horizon is re-rolled at the end. Cost grows with it: 100 of 500 steps is 5x cheaper
+    horizon: 100
+    temperature: 0.05  # of the soft minima in the robustness (margin units)
+    final_steps: 1     # the last states whose g enters the robustness (1: the protocol's RAS task)
+    batch: 1024        # trajectories per forward/backward pass (bounds the memory)
+  plot_counterexamples: 16  # strongest-adversary counterexamples re-rolled and plotted in report.md
+  progress_bar: true        # tqdm bars per policy and adversary
   # set quality during training (picks the best checkpoint): rollouts when there is no grid
   train_states: 1000
   train_steps: 200

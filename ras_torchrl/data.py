@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import logging
+
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictSequential
@@ -11,6 +13,8 @@ from torchrl.modules import AdditiveGaussianModule
 
 from envs import Problem
 from envs.torchrl_env import RASTorchRLEnv
+
+log = logging.getLogger(__name__)
 
 #: what the loss reads from a transition; everything else the collector returns is dropped
 TRANSITION_KEYS = (
@@ -25,7 +29,7 @@ TRANSITION_KEYS = (
 
 class TargetMixSampler:
     """Reset distribution: a fraction of starts drawn uniformly inside the target T
-    (by rejection from the sampling box), the rest uniformly over the box.
+    (by rejection from the sampling box, :func:`sample_where`), the rest uniformly over the box.
 
     Stage H learns a set inside T, so it needs data there; the box is what every stage covers.
     """
@@ -38,22 +42,41 @@ class TargetMixSampler:
     def __call__(self, problem: Problem, n: int, generator: torch.Generator) -> torch.Tensor:
         x = problem.sample(n, generator=generator, device=generator.device)
         n_target = int(round(self.target_fraction * n))
-        if n_target:
-            x[:n_target] = sample_in_target(problem, n_target, generator)
+        if n_target:  # if T is too small to find them all, the rest stay uniform over the box
+            inside = sample_where(
+                problem, lambda y: problem.target_margin(y) > 0, n_target, generator, what="T"
+            )
+            x[: len(inside)] = inside
         return x
 
 
-def sample_in_target(problem: Problem, n: int, generator: torch.Generator, max_rounds: int = 100):
-    """``n`` states uniform in ``T ∩ box`` by batched rejection sampling."""
-    found, count = [], 0
-    for _ in range(max_rounds):
-        x = problem.sample(max(4 * n, 1024), generator=generator, device=generator.device)
-        x = x[problem.target_margin(x) > 0]
+def sample_where(
+    problem: Problem,
+    predicate,
+    n: int,
+    generator: torch.Generator,
+    device=None,
+    max_draws: int = 1_000_000,
+    what: str = "the requested set",
+) -> torch.Tensor:
+    """Up to ``n`` states uniform over ``{predicate(x)} ∩ box`` by batched rejection sampling
+    (``predicate`` sees the draws on ``device``, by default the generator's device).
+
+    Failure behaviour (the only one): if ``max_draws`` uniform draws find fewer than ``n`` states,
+    it logs a warning naming ``what`` and returns the states it found (possibly none); callers
+    that need exactly ``n`` fill the rest themselves."""
+    device = device or generator.device
+    found, count, drawn = [], 0, 0
+    while count < n and drawn < max_draws:
+        x = problem.sample(max(4 * n, 4096), generator=generator).to(device)
+        drawn += len(x)
+        x = x[predicate(x)]
         found.append(x)
         count += len(x)
-        if count >= n:
-            return torch.cat(found)[:n]
-    raise RuntimeError(f"{problem.name}: could not sample {n} states inside the target set")
+    x = torch.cat(found)[:n] if found else problem.sample(0, generator=generator).to(device)
+    if len(x) < n:
+        log.warning("%s: found %d of %d states in %s (%d draws)", problem.name, len(x), n, what, drawn)
+    return x
 
 
 def make_env(problem: Problem, num_envs: int, max_steps: int, target_fraction: float, device, seed: int):

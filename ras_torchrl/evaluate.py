@@ -10,97 +10,22 @@
 
 from __future__ import annotations
 
-import logging
+import time
 from collections.abc import Callable
 
 import torch
 
 from envs import Problem
 
-from .data import sample_in_target
+from .adversaries import Arena, Attack, BestResponseSettings, GradientSettings, OpenLoop, switching_value
+from .data import sample_where
 from .networks import StageNetworks
 from .policy import SwitchingPolicy
 from .rollout import ras_task_success, reached_target, rollout
 from .targets import transform_hg
 
-log = logging.getLogger(__name__)
-Policy = Callable[[torch.Tensor], torch.Tensor]
 
-
-# ----------------------------------------------------------------- adversaries and sampling
-#: adversaries of the evaluation besides the learned stage-V disturbance (``eval.adversaries``):
-#: random vertices of the box, and the one-step worst case against the learned values
-ADVERSARIES = ("bang_bang", "worst_case")
-
-
-def check_adversaries(names, key: str = "adversaries") -> None:
-    """A ``ValueError`` naming the entries of ``names`` that are not in :data:`ADVERSARIES`."""
-    unknown = set(names) - set(ADVERSARIES)
-    if unknown:
-        raise ValueError(f"unknown {key} {sorted(unknown)}; valid: {', '.join(ADVERSARIES)}")
-
-
-def bang_bang(problem: Problem, generator: torch.Generator) -> Policy:
-    """A random vertex of the disturbance box at every step and state."""
-    low, high = problem.disturbance_low, problem.disturbance_high
-
-    def policy(x: torch.Tensor) -> torch.Tensor:
-        shape = (*x.shape[:-1], problem.disturbance_dim)
-        pick = (torch.rand(shape, generator=generator) < 0.5).to(x.device)
-        return torch.where(pick, high.to(x), low.to(x))
-
-    return policy
-
-
-def disturbance_vertices(problem: Problem) -> torch.Tensor:
-    """The ``2^m_d`` corners of the disturbance box, shape ``(2^m_d, m_d)``."""
-    pairs = [torch.stack((lo, hi)) for lo, hi in zip(problem.disturbance_low, problem.disturbance_high)]
-    return torch.cartesian_prod(*pairs).reshape(-1, problem.disturbance_dim)
-
-
-def sampled_worst_case(
-    problem: Problem,
-    control: Policy,
-    value: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
-    learned: list[Policy],
-    generator: torch.Generator,
-    n_random: int = 4,
-) -> Policy:
-    """A one-step worst case over sampled disturbances: at each state the candidate ``d`` that
-    minimises ``value(x, f(x, u, d))``, with ``u = control(x)`` (the disturbance sees the control,
-    game order ``max_u min_d``). Candidates: the box's vertices, the ``learned`` policies' actions
-    and ``n_random`` uniform draws. ``value(x [B, n], x_next [K, B, n]) -> [K, B]``."""
-    vertices = disturbance_vertices(problem)
-    low, high = problem.disturbance_low, problem.disturbance_high
-
-    def policy(x: torch.Tensor) -> torch.Tensor:
-        b, m = x.shape[0], problem.disturbance_dim
-        candidates = [vertices.to(x)[:, None].expand(-1, b, -1), *(pi(x)[None] for pi in learned)]
-        if n_random:
-            r = torch.rand(n_random, b, m, generator=generator).to(x)
-            candidates.append(low.to(x) + r * (high - low).to(x))
-        d = torch.cat(candidates)  # [K, B, m_d]
-        worst = value(x, problem.step(x, control(x), d)).argmin(0)  # [B]
-        return d[worst, torch.arange(b, device=x.device)]
-
-    return policy
-
-
-def sample_where(
-    problem: Problem, predicate, n: int, generator: torch.Generator, device="cpu", max_draws: int = 1_000_000
-):
-    """Up to ``n`` states uniform over ``{predicate(x)} ∩ box`` (batched rejection sampling) on
-    ``device``; fewer if the set is too small to find ``n`` in ``max_draws`` draws."""
-    found, count, drawn = [], 0, 0
-    while count < n and drawn < max_draws:
-        x = problem.sample(max(4 * n, 4096), generator=generator).to(device)
-        drawn += len(x)
-        x = x[predicate(x)]
-        found.append(x)
-        count += len(x)
-    return torch.cat(found)[:n]
-
-
+# ----------------------------------------------------------------- helpers
 def nets_device(nets: StageNetworks) -> torch.device:
     return next(nets.parameters()).device
 
@@ -171,7 +96,7 @@ class SetEvaluator:
         gen = torch.Generator().manual_seed(self.seed)
         p = self.problem
         if self.stage == "H":
-            x0 = sample_in_target(p, self.n_states, gen)
+            x0 = sample_where(p, lambda x: p.target_margin(x) > 0, self.n_states, gen, what="T")
         else:
             x0 = p.sample(self.n_states, generator=gen)
         x0 = x0.to(nets_device(nets))
@@ -193,6 +118,11 @@ class SetEvaluator:
 
 
 # ----------------------------------------------------------------- the paper's claims
+def rate(ok: torch.Tensor) -> float | None:
+    """The share of True in ``ok`` (``None`` for an empty sample)."""
+    return float(ok.float().mean()) if ok.numel() else None
+
+
 def evaluate_claims(
     problem: Problem,
     h_nets: StageNetworks,
@@ -205,54 +135,128 @@ def evaluate_claims(
     seed: int = 0,
     adversaries: tuple[str, ...] = ("bang_bang", "worst_case"),
     worst_case_samples: int = 4,
-) -> dict:
+    gradient: GradientSettings | None = None,
+    best_response: BestResponseSettings | None = None,
+    truth: Callable[[torch.Tensor], torch.Tensor] | None = None,
+    plotted: int = 16,
+    progress: bool = False,
+) -> tuple[dict, dict]:
     """Claim 2 (accuracy of ``{V > 0}``) and Claim 3 (success of ``pi_RAS`` vs RA), PROBLEMS.md.
 
     The adversary is the learned stage-V disturbance policy (as the paper); the same figures
-    under the other ``adversaries`` (see :data:`ADVERSARIES`) get the adversary's name as suffix,
-    e.g. ``ras_accuracy_worst_case``. Each policy, ``pi_RAS`` or RA, meets the same adversary rule.
+    under the other ``adversaries`` (:data:`~ras_torchrl.adversaries.ADVERSARIES`) get the
+    adversary's name as suffix, e.g. ``ras_accuracy_gradient``, and under all of them together
+    the suffix ``_strongest`` (a start succeeds only if it succeeds against every adversary run,
+    the learned one included). ``pi_RAS`` and the RA policy meet each adversary under the same rule.
+
+    ``truth`` (the exact RAS set, e.g. the grid's on 2-D problems) adds the validation figures:
+    ``grid_overclaim_share`` (learned-RAS starts outside the true set), ``grid_overclaim_falsified*``
+    (the share of those each adversary makes fail) and ``grid_inside_failure_rate*`` (starts in the
+    true set that ``pi_RAS`` fails anyway).
+
+    Returns ``(metrics, counterexamples)``: the failing starts inside the learned RAS set, per
+    policy (``"ras"``, ``"ra"``) and adversary, as plain tensors (start ``x0 [K, n]``, the
+    disturbance sequence ``[K, T, m_d]`` played, ``start`` index into the inside sample); under
+    ``"strongest"`` also which adversary falsified it and, for the first ``plotted``, the states
+    of its re-rolled trajectory.
     """
     gen = torch.Generator().manual_seed(seed)
     v = v_nets.value()
     in_ras = lambda x: v(x).squeeze(-1) > 0  # noqa: E731
     device = nets_device(v_nets)
-    x_in = sample_where(problem, in_ras, n_inside, gen, device)
-    x_out = sample_where(problem, lambda x: ~in_ras(x), n_outside, gen, device)
+    x_in = sample_where(problem, in_ras, n_inside, gen, device, what="the learned RAS set")
+    x_out = sample_where(
+        problem, lambda x: ~in_ras(x), n_outside, gen, device, what="the complement of the RAS set"
+    )
     n_in, n_out = len(x_in), len(x_out)
-    out: dict = {"eval_steps": steps, "eval_n_inside": n_in, "eval_n_outside": n_out}
-    if n_in < n_inside:
-        log.warning("the learned RAS set is (nearly) empty: %d of %d starts found inside it", n_in, n_inside)
-    rate = lambda ok: float(ok.float().mean()) if ok.numel() else None  # noqa: E731
-    pi_ras = SwitchingPolicy(problem, h_nets, v_nets, hg_threshold)
-
-    def ras_value(x: torch.Tensor, x_next: torch.Tensor) -> torch.Tensor:
-        """The value ``pi_RAS`` follows from ``x``: H where ``x`` is in the learned kernel, else V
-        (each network only at the states that use it)."""
-        in_kernel = pi_ras.hg(x) > 0
-        out = x_next.new_empty(x_next.shape[:-1])
-        out[:, in_kernel] = pi_ras.h_value(x_next[:, in_kernel]).squeeze(-1)
-        out[:, ~in_kernel] = v(x_next[:, ~in_kernel]).squeeze(-1)
-        return out
-
-    learned = [v_nets.disturbance_policy, h_nets.disturbance_policy]
-    make_adversary = {  # control policy -> disturbance policy
-        "": lambda control: v_nets.disturbance_policy,
-        "_bang_bang": lambda control: bang_bang(problem, gen),
-        "_worst_case": lambda control: sampled_worst_case(
-            problem, control, ras_value, learned, gen, worst_case_samples
-        ),
+    names = ("learned", *adversaries)
+    out: dict = {
+        "eval_steps": steps,
+        "eval_n_inside": n_in,
+        "eval_n_outside": n_out,
+        "eval_adversaries": list(names),
     }
-    check_adversaries(adversaries)
-    for suffix in ("", *(f"_{a}" for a in adversaries)):
-        states = rollout(problem, torch.cat((x_in, x_out)), pi_ras, make_adversary[suffix](pi_ras), steps)
-        success = ras_task_success(problem, states)
-        pred = torch.arange(n_in + n_out, device=success.device) < n_in
-        out[f"ras_accuracy{suffix}"] = rate(success == pred)
-        out[f"ras_success_rate{suffix}"] = rate(success[:n_in])
-        out[f"ras_outside_failure_rate{suffix}"] = rate(~success[n_in:])
-        if ra_nets is not None:
-            pi_ra = ra_nets.control_policy
-            states = rollout(problem, x_in, pi_ra, make_adversary[suffix](pi_ra), steps)
-            out[f"ra_success_rate{suffix}"] = rate(ras_task_success(problem, states))
-            out[f"ra_reach_rate{suffix}"] = rate(reached_target(problem, states))
-    return out
+    pi_ras = SwitchingPolicy(problem, h_nets, v_nets, hg_threshold)
+    arena = Arena(
+        problem,
+        steps,
+        v_nets.disturbance_policy,
+        switching_value(pi_ras, v),
+        (v_nets.disturbance_policy, h_nets.disturbance_policy),
+        worst_case_samples,
+        gradient or GradientSettings(),
+        best_response,
+        gen,
+        progress,
+    )
+    policies = {"ras": (pi_ras, torch.cat((x_in, x_out)))}
+    if ra_nets is not None:
+        policies["ra"] = (ra_nets.control_policy, x_in)
+    attacks: dict = {key: {} for key in policies}
+    seconds = dict.fromkeys(names, 0.0)
+    for key, (control, x0) in policies.items():
+        for name in names:
+            start = time.perf_counter()
+            attacks[key][name] = arena.attack(
+                name, control, x0, attacks[key].get("learned"), f"pi_{key.upper()}"
+            )
+            seconds[name] += time.perf_counter() - start
+    out.update({f"eval_seconds_{name}": t for name, t in seconds.items()})
+    counterexamples = {"steps": steps, "adversaries": list(names)}
+    pred = torch.arange(n_in + n_out, device=device) < n_in
+    in_truth = None if truth is None else truth(policies["ras"][1]).to(device)
+    if in_truth is not None:
+        out["grid_overclaim_share"] = rate(~in_truth[:n_in])
+    for key, (control, x0) in policies.items():
+        summary, first = strongest(attacks[key], names)
+        for name, attack in (*attacks[key].items(), ("strongest", summary)):
+            suffix = "" if name == "learned" else f"_{name}"
+            ok = attack.success
+            if key == "ras":
+                out[f"ras_accuracy{suffix}"] = rate(ok == pred)
+                out[f"ras_success_rate{suffix}"] = rate(ok[:n_in])
+                out[f"ras_outside_failure_rate{suffix}"] = rate(~ok[n_in:])
+                if in_truth is not None:
+                    out[f"grid_overclaim_falsified{suffix}"] = rate(~ok[:n_in][~in_truth[:n_in]])
+                    out[f"grid_inside_failure_rate{suffix}"] = rate(~ok[in_truth])
+            else:
+                out[f"ra_success_rate{suffix}"] = rate(ok)
+                out[f"ra_reach_rate{suffix}"] = rate(attack.reached)
+        counterexamples[key] = {
+            name: failures(attack, x0[:n_in])
+            for name, attack in (*attacks[key].items(), ("strongest", summary))
+        }
+        counterexamples[key]["strongest"]["adversary"] = first[:n_in][~summary.success[:n_in]].cpu()
+        replay_counterexamples(problem, control, counterexamples[key]["strongest"], plotted, device)
+    return out, counterexamples
+
+
+def strongest(attacks: dict[str, Attack], names) -> tuple[Attack, torch.Tensor]:
+    """All ``attacks`` at once: a start succeeds (or reaches T) only if it does against every one;
+    the sequence kept is that of the first adversary in ``names`` that falsified it, whose index
+    is returned too (0 where none did)."""
+    success = torch.stack([attacks[n].success for n in names])  # [A, B]
+    first = (~success).float().argmax(0)
+    sequences = torch.stack([attacks[n].disturbances for n in names])  # [A, T, B, m]
+    b = torch.arange(success.shape[1], device=success.device)
+    reached = torch.stack([attacks[n].reached for n in names]).all(0)
+    return Attack(success.all(0), reached, sequences[first, :, b].transpose(0, 1)), first
+
+
+def failures(attack: Attack, x0: torch.Tensor) -> dict:
+    """The starts of ``x0`` (the first ``len(x0)`` of the attack) that it made fail, as plain tensors."""
+    fail = ~attack.success[: len(x0)]
+    return {
+        "x0": x0[fail].cpu(),
+        "disturbances": attack.disturbances[:, : len(x0)][:, fail].transpose(0, 1).cpu(),
+        "start": fail.nonzero().squeeze(1).cpu(),
+    }
+
+
+def replay_counterexamples(problem: Problem, control, found: dict, plotted: int, device) -> None:
+    """Re-roll the first ``plotted`` counterexamples of ``found`` (:func:`failures`) with their exact
+    disturbance sequences; adds their ``states [k, T+1, n]`` and whether each fails again."""
+    x0, d = found["x0"][:plotted].to(device), found["disturbances"][:plotted].transpose(0, 1).to(device)
+    states = rollout(problem, x0, control, OpenLoop(d), d.shape[0])
+    found["states"] = states.transpose(0, 1).cpu()
+    found["verified"] = ~ras_task_success(problem, states).cpu()

@@ -27,6 +27,22 @@ def slice_points(problem: Problem, point, dims=(0, 1), resolution: int = 201) ->
     return a, b, x
 
 
+def draw_regions(ax, problem: Problem, point, dims=(0, 1), resolution: int = 201) -> tuple:
+    """The target T (green) and the unsafe set (gray) on the slice through ``point`` spanned by
+    ``dims``, axes labelled; returns :func:`slice_points` (axes as numpy arrays)."""
+    a, b, x = slice_points(problem, point, dims, resolution)
+    a, b = a.numpy(), b.numpy()
+    target = (problem.target_margin(x) > 0).float().numpy().T
+    unsafe = (problem.safety_margin(x) <= 0).float().numpy().T
+    ax.contourf(a, b, target, levels=[0.5, 1.5], colors=["tab:green"], alpha=0.15)
+    ax.contourf(a, b, unsafe, levels=[0.5, 1.5], colors=["tab:gray"], alpha=0.5)
+    ax.fill([], [], color="tab:green", alpha=0.15, label="target T")
+    ax.fill([], [], color="tab:gray", alpha=0.5, label="unsafe")
+    ax.set_xlabel(problem.state_names[dims[0]])
+    ax.set_ylabel(problem.state_names[dims[1]])
+    return a, b, x
+
+
 def learned_sets_figure(
     problem: Problem,
     sets: dict[str, Callable[[torch.Tensor], torch.Tensor]],
@@ -39,15 +55,8 @@ def learned_sets_figure(
 ) -> None:
     """Contours of ``sets`` (name -> membership function of states) on a slice through ``point``;
     the ``reference`` sets (same form, e.g. the tabular solution's) are drawn dashed."""
-    a, b, x = slice_points(problem, point, dims)
     fig, ax = plt.subplots(figsize=(7, 5.5), constrained_layout=True)
-    a, b = a.numpy(), b.numpy()
-    target = (problem.target_margin(x) > 0).float().numpy().T
-    unsafe = (problem.safety_margin(x) <= 0).float().numpy().T
-    ax.contourf(a, b, target, levels=[0.5, 1.5], colors=["tab:green"], alpha=0.15)
-    ax.contourf(a, b, unsafe, levels=[0.5, 1.5], colors=["tab:gray"], alpha=0.5)
-    ax.fill([], [], color="tab:green", alpha=0.15, label="target T")
-    ax.fill([], [], color="tab:gray", alpha=0.5, label="unsafe")
+    a, b, x = draw_regions(ax, problem, point, dims)
     layers = [(sets, "-", "learned"), (reference or {}, "--", "grid")]
     with torch.no_grad():
         for members, style, origin in layers:
@@ -57,8 +66,6 @@ def learned_sets_figure(
                 if 0 < mask.max() and mask.min() < 1:
                     ax.contour(a, b, mask, levels=[0.5], colors=color, linestyles=style)
                 ax.plot([], [], color=color, linestyle=style, label=f"{origin} {name}")
-    ax.set_xlabel(problem.state_names[dims[0]])
-    ax.set_ylabel(problem.state_names[dims[1]])
     ax.legend(loc="lower left", fontsize=8)
     ax.set_title(title or f"{problem.name}: learned sets")
     fig.savefig(path, dpi=120)

@@ -13,24 +13,28 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from envs import Problem
 
-from .checkpoint import CheckpointError, load_stage, write_json
+from .adversaries import BestResponseSettings, GradientSettings, check_adversaries
+from .checkpoint import CheckpointError, load_stage, resolve_stage_checkpoint, write_json
 from .data import prioritized_replay_available
-from .evaluate import SetEvaluator, check_adversaries, evaluate_claims
+from .evaluate import SetEvaluator, evaluate_claims
 from .figures import learned_sets_figure
 from .logger import WANDB_MODES, make_logger
 from .loss import LOSS_FUNCTIONS
 from .networks import ACTIVATIONS, CRITICS
 from .policy import SwitchingPolicy
+from .report import write_report
 from .targets import transform_hg
 from .trainer import StageTrainer
 
 log = logging.getLogger(__name__)
 
 PLANS = {"H": ["H"], "V": ["V"], "RA": ["RA"], "all": ["H", "V", "RA", "eval"], "eval": ["eval"]}
+#: the finished stages a step of a plan needs (from this run, an earlier step, or *_checkpoint=)
+NEEDS = {"V": ("H",), "eval": ("H", "V")}
 
 
 def validate(cfg: DictConfig) -> None:
@@ -78,13 +82,39 @@ def validate(cfg: DictConfig) -> None:
             raise ValueError(f"algo.stages.{stage}.tau must be in (0, 1], got {s.tau}")
         if not 1 <= s.batch_size <= algo.replay_buffer.size:
             raise ValueError(f"algo.stages.{stage}.batch_size must be in [1, replay_buffer.size]")
-    check_adversaries(cfg.eval.adversaries, "eval.adversaries")
-    if cfg.eval.worst_case_samples < 0:
-        raise ValueError(f"eval.worst_case_samples must be >= 0, got {cfg.eval.worst_case_samples}")
+    validate_eval(cfg.eval)
     if cfg.logger.name == "wandb" and cfg.logger.mode not in WANDB_MODES:
         raise ValueError(f"logger.mode must be one of {WANDB_MODES}, got {cfg.logger.mode!r}")
     if str(cfg.device).startswith("cuda") and not torch.cuda.is_available():
         raise ValueError("device=cuda requested but CUDA is not available; use device=cpu")
+
+
+def validate_eval(e: DictConfig) -> None:
+    """The ``eval:`` keys: adversary names, sample sizes and every adversary's budget."""
+    check_adversaries(e.adversaries, "eval.adversaries")
+    minimum = {
+        "eval.steps": (e.steps, 1),
+        "eval.n_inside": (e.n_inside, 0),
+        "eval.n_outside": (e.n_outside, 0),
+        "eval.worst_case_samples": (e.worst_case_samples, 0),
+        "eval.plot_counterexamples": (e.plot_counterexamples, 0),
+        "eval.best_response.updates": (e.best_response.updates, 1),
+        "eval.gradient.iterations": (e.gradient.iterations, 1),
+        "eval.gradient.restarts": (e.gradient.restarts, 1),
+        "eval.gradient.batch": (e.gradient.batch, 1),
+        "eval.gradient.final_steps": (e.gradient.final_steps, 1),
+    }
+    for key in ("gradient.horizon", "best_response.batch_size"):  # null: the default
+        if OmegaConf.select(e, key) is not None:
+            minimum[f"eval.{key}"] = (OmegaConf.select(e, key), 1)
+    for key, (value, low) in minimum.items():
+        if value < low:
+            raise ValueError(f"{key} must be >= {low}, got {value}")
+    if e.gradient.final_steps > e.steps + 1:
+        raise ValueError(f"eval.gradient.final_steps must be <= eval.steps + 1, got {e.gradient.final_steps}")
+    for key in ("lr", "temperature"):
+        if e.gradient[key] <= 0:
+            raise ValueError(f"eval.gradient.{key} must be > 0, got {e.gradient[key]}")
 
 
 class Pipeline:
@@ -123,8 +153,12 @@ class Pipeline:
         """Where a stage's checkpoint comes from: ``<stage>_checkpoint=...`` or this run directory."""
         return self.cfg.get(f"{stage.lower()}_checkpoint") or self.run_dir
 
-    def _load(self, stage: str, needed_by: str):
+    def _load(self, stage: str, needed_by: str, only_check: bool = False):
+        """``load_stage`` of ``stage`` from :meth:`source` (or, ``only_check``, just find its file),
+        with an error that says who needs it and how to provide it."""
         try:
+            if only_check:
+                return resolve_stage_checkpoint(self.source(stage), stage)
             return load_stage(self.problem, self.source(stage), stage, self.device)
         except CheckpointError as exc:
             raise CheckpointError(
@@ -179,6 +213,11 @@ class Pipeline:
         )
 
     def evaluate(self) -> None:
+        """Claims 2 and 3 under every adversary (``eval.*``), then ``metrics.json``,
+        ``counterexamples.pt``, ``values.npz`` (2-D), ``sets.png`` and ``report.md``."""
+        validate_eval(self.cfg.eval)
+        for stage in NEEDS["eval"]:  # before any work
+            self._load(stage, "stage eval", only_check=True)
         h_nets, _ = self._load("H", "stage eval")
         v_nets, v_ckpt = self._load("V", "stage eval")
         try:
@@ -196,7 +235,7 @@ class Pipeline:
                 e.steps,
                 list(e.adversaries),
             )
-            claims = evaluate_claims(
+            claims, counterexamples = evaluate_claims(
                 self.problem,
                 h_nets,
                 v_nets,
@@ -208,8 +247,16 @@ class Pipeline:
                 self.cfg.seed,
                 tuple(e.adversaries),
                 e.worst_case_samples,
+                GradientSettings(**e.gradient),
+                BestResponseSettings(
+                    self.cfg.algo, hg_threshold=v_ckpt["hg_threshold"], seed=self.cfg.seed, **e.best_response
+                ),
+                self.grid_ras_set(),
+                e.plot_counterexamples,
+                e.progress_bar,
             )
             log.info("eval: claims done in %.1f s", time.perf_counter() - start)
+            torch.save(counterexamples, self.run_dir / "counterexamples.pt")
             if self.reference() is not None:
                 start = time.perf_counter()
                 self.write_grid_values(h_nets, v_nets, ra_nets, v_ckpt["hg_threshold"])
@@ -219,6 +266,17 @@ class Pipeline:
             log.info("eval: sets.png written in %.1f s", time.perf_counter() - start)
         self.save_metrics(claims)
         log.info("claims: %s", claims)
+        write_report(self.run_dir, self.problem, self.cfg, self.metrics, counterexamples)
+        log.info("eval: report written to %s", self.run_dir / "report.md")
+
+    def grid_ras_set(self):
+        """Membership of the grid's RAS set (``V > 0``) at any state on 2-D problems, else ``None``."""
+        ref = self.reference()
+        if ref is None:
+            return None
+        from .tabular import policies
+
+        return lambda x: policies.value_at(ref, "V", x) > 0
 
     def write_grid_values(self, h_nets, v_nets, ra_nets, hg_threshold: float) -> None:
         """``values.npz``: learned H_margin, H, H_g, V (and V_RA) on the tabular solver's grid."""
@@ -253,7 +311,7 @@ class Pipeline:
             ref = self.reference()
             reference = {
                 "AS": lambda x: policies.in_kernel(ref, x),
-                "RAS": lambda x: policies.value_at(ref, "V", x) > 0,
+                "RAS": self.grid_ras_set(),
                 "RA": lambda x: policies.value_at(ref, "V_RA", x) > 0,
             }
         point, dims = list(self.cfg.env.slice.point), tuple(self.cfg.env.slice.dims)
@@ -269,8 +327,13 @@ class Pipeline:
         )
 
     def run(self) -> dict:
+        plan = PLANS[self.cfg.stage]
+        for i, stage in enumerate(plan):  # what no earlier step of the plan trains must exist now
+            for need in NEEDS.get(stage, ()):
+                if need not in plan[:i]:
+                    self._load(need, f"stage {stage}", only_check=True)
         logger = make_logger(self.cfg.logger, self.run_dir, f"{self.problem.name}_{self.cfg.stage}")
-        for stage in PLANS[self.cfg.stage]:
+        for stage in plan:
             if stage == "eval":
                 self.evaluate()
             else:

@@ -40,7 +40,9 @@ class SwitchingPolicy(nn.Module):
         return transform_hg(self.h_value(x).squeeze(-1), self.problem.target_margin(x), self.hg_threshold)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        use_h = (self.hg(x) > 0).unsqueeze(-1)
+        # the switch is discrete: gradients (e.g. of a falsifier) flow through the actors only
+        with torch.no_grad():
+            use_h = (self.hg(x) > 0).unsqueeze(-1)
         return torch.where(use_h, self.h_nets.control_policy(x), self.v_nets.control_policy(x))
 
 

@@ -79,6 +79,14 @@ def test_stage_all_writes_checkpoints_metrics_and_grid_values(tmp_path):
         "ras_accuracy_bang_bang",
         "ras_accuracy_worst_case",
         "ra_success_rate_worst_case",
+        "ras_accuracy_best_response",
+        "ras_success_rate_gradient",
+        "ras_accuracy_strongest",
+        "ras_success_rate_strongest",
+        "ra_success_rate_strongest",
+        "grid_overclaim_share",
+        "grid_overclaim_falsified_strongest",
+        "grid_inside_failure_rate_gradient",
     ):
         assert key in metrics, key
         assert metrics[key] is None or 0 <= metrics[key] <= (1 if "seconds" not in key else 1e4)
@@ -96,6 +104,12 @@ def test_stage_all_writes_checkpoints_metrics_and_grid_values(tmp_path):
     assert ((values["H_g"] > 0) == ((values["H_margin"] >= 0) & in_target)).all()
     assert (values["H"] <= 0).all() and (values["H"] == np.minimum(values["H_margin"], 0)).all()
     assert (tmp_path / "config.yaml").is_file() and (tmp_path / "sets.png").stat().st_size > 10_000
+    # every adversary's counterexamples as plain tensors, and the run's report
+    found = torch.load(tmp_path / "counterexamples.pt", weights_only=True)
+    assert found["adversaries"] == ["learned", "bang_bang", "worst_case", "best_response", "gradient"]
+    assert found["ras"]["strongest"]["disturbances"].shape[1:] == (50, 1)
+    report = (tmp_path / "report.md").read_text()
+    assert "| strongest |" in report and "logger=none" in report  # no CSV logs: no learning curves
     # the switching policy, rebuilt from the run directory, acts on the env's TensorDicts
     problem = get_problem("double_integrator")
     pi = SwitchingPolicy.from_run_dir(problem, tmp_path)
@@ -274,6 +288,10 @@ def compose(overrides):
         ("algo.network.activation=gelu", "unknown activation 'gelu'"),
         ("logger=wandb logger.mode=sometimes", "logger.mode must be one of"),
         ("eval.adversaries=[bang_bang,hurricane]", "unknown eval.adversaries ['hurricane']"),
+        ("eval.best_response.updates=0", "eval.best_response.updates must be >= 1"),
+        ("eval.gradient.iterations=0", "eval.gradient.iterations must be >= 1"),
+        ("eval.gradient.restarts=0", "eval.gradient.restarts must be >= 1"),
+        ("eval.gradient.lr=0", "eval.gradient.lr must be > 0"),
         ("algo.network.ensemble=0", "algo.network.ensemble must be >= 1"),
         ("algo.critic_loss.loss_function=huber", "unknown algo.critic_loss.loss_function 'huber'"),
         ("algo.stages.V.gamma_start=1.0", "algo.stages.V.gamma_start must be in (0, 1)"),
@@ -291,6 +309,24 @@ def test_bad_configs_fail_with_clear_messages(override, message):
     with pytest.raises(ValueError, match=re.escape(message)):
         validate(cfg)
         get_problem(cfg.env.name, **OmegaConf.to_container(cfg.env.overrides))
+
+
+def test_stage_eval_checks_its_inputs_before_any_work(tmp_path):
+    """A run directory without V, or a budget below 1 set after the config was validated, fail at
+    the start of ``stage=eval``: nothing is written."""
+    from ras_torchrl.checkpoint import CheckpointError
+    from ras_torchrl.pipeline import Pipeline
+
+    cfg = compose(["stage=eval", "logger=csv"])
+    (tmp_path / "checkpoints").mkdir()
+    (tmp_path / "checkpoints" / "H_best.pt").write_bytes(b"")  # H found, V missing
+    pipeline = Pipeline(cfg, get_problem("double_integrator"), tmp_path)
+    with pytest.raises(CheckpointError, match="stage eval needs a trained stage V"):
+        pipeline.run()
+    cfg.eval.best_response.updates = 0
+    with pytest.raises(ValueError, match=re.escape("eval.best_response.updates must be >= 1")):
+        pipeline.evaluate()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["checkpoints"]  # no logs, metrics or report
 
 
 def test_bad_config_on_the_command_line_exits_with_the_message(tmp_path):

@@ -6,8 +6,8 @@ from tensordict import TensorDict
 from torch import nn
 
 from envs import get_problem
+from ras_torchrl.adversaries import disturbance_vertices, sampled_worst_case
 from ras_torchrl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from ras_torchrl.evaluate import disturbance_vertices, sampled_worst_case
 from ras_torchrl.loss import MaxMinDDPGLoss, reverse_gradient
 from ras_torchrl.networks import StageNetworks
 from ras_torchrl.policy import SwitchingPolicy

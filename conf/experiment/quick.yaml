@@ -24,5 +24,7 @@ eval:
   steps: 200
   train_states: 200
   train_steps: 100
+  best_response: {updates: 100}
+  gradient: {iterations: 3}
   grid:
     resolution: 101

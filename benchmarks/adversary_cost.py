@@ -1,0 +1,129 @@
+"""Seconds per adversary of ``stage=eval`` (Claims 2 and 3 under ``eval.adversaries``).
+
+    python benchmarks/adversary_cost.py --problem harvester [--run-dir <trained run>] [--repeats 3]
+        [--inside 1000 --outside 1000 --steps 500] [--threads 2] [overrides ...]
+
+Each adversary's wall time against ``pi_RAS`` (all starts) and the RA policy (inside starts),
+median of ``--repeats`` runs, at the problem's defaults (``conf/``: eval.*, tuned/ budgets and
+network sizes; extra Hydra ``overrides`` such as ``eval.gradient.iterations=5`` apply). Without
+``--run-dir`` the networks are untrained at the default sizes: the cost of a rollout does not
+depend on the weights (their critics get random last layers, shifted so that ``V > 0`` on about
+half of the box).
+The ``gradient`` search stops per start once falsified, so its cost depends on how many starts
+survive; ``gradient bound`` is its cost with every start searched for every iteration (one
+iteration on all starts and restarts, final replay included, times ``eval.gradient.iterations``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import statistics
+import time
+from pathlib import Path
+
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from envs import PROBLEMS, get_problem
+from ras_torchrl.adversaries import ADVERSARIES, BestResponseSettings, GradientSettings, gradient_falsify
+from ras_torchrl.checkpoint import load_stage
+from ras_torchrl.evaluate import evaluate_claims
+from ras_torchrl.networks import StageNetworks
+from ras_torchrl.policy import SwitchingPolicy
+
+CONF = Path(__file__).resolve().parents[1] / "conf"
+
+
+def networks(problem, cfg, run_dir):
+    """``(H, V, RA)`` networks and the kernel threshold: a run's, or untrained at the default sizes."""
+    if run_dir is not None:
+        (h, _), (v, ckpt), (ra, _) = (load_stage(problem, run_dir, s) for s in ("H", "V", "RA"))
+        return h, v, ra, ckpt["hg_threshold"]
+    torch.manual_seed(0)
+    nets = []
+    for _ in range(3):
+        n = (
+            StageNetworks(problem, {"critic": cfg.algo.critic, **cfg.algo.network})
+            .eval()
+            .requires_grad_(False)
+        )
+        last = n.critic.module.net[-1]
+        torch.nn.init.normal_(last.weight, std=0.5)
+        last.bias -= n.value()(problem.sample(4096)).median()  # V > 0 on about half of the box
+        nets.append(n)
+    return (*nets, cfg.algo.hg_threshold)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--problem", choices=list(PROBLEMS), default="harvester")
+    parser.add_argument(
+        "--run-dir", type=Path, default=None, help="trained run directory (else untrained nets)"
+    )
+    parser.add_argument("--inside", type=int, default=None, help="starts inside (default eval.n_inside)")
+    parser.add_argument("--outside", type=int, default=None, help="starts outside (default eval.n_outside)")
+    parser.add_argument("--steps", type=int, default=None, help="horizon (default eval.steps)")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--threads", type=int, default=None)
+    parser.add_argument("--adversaries", nargs="+", default=list(ADVERSARIES), choices=list(ADVERSARIES))
+    parser.add_argument("overrides", nargs="*", help="Hydra overrides, e.g. experiment=quick")
+    args = parser.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose("config", overrides=[f"env={args.problem}", *args.overrides])
+    e = cfg.eval
+    n_in, n_out, steps = args.inside or e.n_inside, args.outside or e.n_outside, args.steps or e.steps
+    p = get_problem(cfg.env.name, **OmegaConf.to_container(cfg.env.overrides))
+    h, v, ra, hg_threshold = networks(p, cfg, args.run_dir)
+    gradient = GradientSettings(**e.gradient)
+    best_response = BestResponseSettings(
+        cfg.algo, hg_threshold=hg_threshold, seed=cfg.seed, **e.best_response
+    )
+    print(
+        f"{p.name}: {n_in} + {n_out} starts, {steps} steps, torch {torch.__version__}, "
+        f"{torch.get_num_threads()} threads, median of {args.repeats}; "
+        f"best_response: {dict(e.best_response)}, gradient: {dataclasses.asdict(gradient)}"
+    )
+    seconds: dict[str, list[float]] = {}
+    falsified: dict[str, float] = {}
+    for _ in range(args.repeats):
+        for name in args.adversaries:
+            with torch.no_grad():  # as stage=eval
+                m, _ = evaluate_claims(
+                    p, h, v, ra, hg_threshold, n_in, n_out, steps, cfg.seed, (name,), e.worst_case_samples,
+                    gradient, best_response,
+                )  # fmt: skip
+            seconds.setdefault("learned", []).append(m["eval_seconds_learned"])
+            seconds.setdefault(name, []).append(m[f"eval_seconds_{name}"])
+            falsified[name] = m[f"ras_success_rate_{name}"]
+            falsified["learned"] = m["ras_success_rate"]
+        if "gradient" in args.adversaries:  # every start searched: one iteration, then the replay
+            pi = SwitchingPolicy(p, h, v, hg_threshold)
+            x0 = p.sample(n_in + n_out, generator=torch.Generator().manual_seed(cfg.seed))
+            one = dataclasses.replace(gradient, iterations=1)
+            start = time.perf_counter()
+            with torch.enable_grad():
+                gradient_falsify(p, pi, x0, steps, one, torch.Generator().manual_seed(0))
+            t_one = time.perf_counter() - start
+            x_ra = x0[:n_in]
+            start = time.perf_counter()
+            with torch.enable_grad():
+                gradient_falsify(p, ra.control_policy, x_ra, steps, one, torch.Generator().manual_seed(0))
+            t_one += time.perf_counter() - start
+            seconds.setdefault("gradient bound", []).append(t_one * gradient.iterations)
+    print(f"{'adversary':<16} {'seconds':>9}   (pi_RAS + RA; RAS success against it)")
+    total = 0.0
+    for name, values in seconds.items():
+        median = statistics.median(values)
+        total += median if name != "gradient bound" else 0.0
+        rate = falsified.get(name)
+        note = "" if rate is None else f"   ras_success_rate {rate:.3f}"
+        print(f"{name:<16} {median:>9.1f}{note}")
+    print(f"{'total':<16} {total:>9.1f}   (learned counted once per repeat set)")
+
+
+if __name__ == "__main__":
+    main()

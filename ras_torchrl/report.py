@@ -1,0 +1,269 @@
+"""``report.md`` of a run directory: what was learned, how good it is under each adversary, and
+where it fails (PROBLEMS.md evaluation protocols). Written at the end of ``stage=eval`` (and so
+of ``stage=all``); to rebuild it from a run directory's files:
+
+    python -m ras_torchrl.report <run dir>
+
+It links ``sets.png`` (the learned sets, with the grid's on 2-D problems) and writes next to it
+``curves.png`` (each stage's score against its updates, from the CSV logs under ``logs/``) and
+``counterexamples.png`` (the strongest adversary's counterexamples re-rolled: trajectories on the
+env's slice plane, ``g`` and ``l`` over time).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import torch  # noqa: E402
+from omegaconf import OmegaConf  # noqa: E402
+
+from envs import Problem, get_problem  # noqa: E402
+
+from .figures import draw_regions  # noqa: E402
+from .rollout import first_step  # noqa: E402
+
+#: columns of the adversary table: (header, metric key before the adversary suffix)
+COLUMNS = (
+    ("Claim 2 accuracy", "ras_accuracy"),
+    ("RAS success (pi_RAS)", "ras_success_rate"),
+    ("outside failure (pi_RAS)", "ras_outside_failure_rate"),
+    ("RA success", "ra_success_rate"),
+    ("RA reach", "ra_reach_rate"),
+)
+GRID_COLUMNS = (
+    ("overclaims falsified", "grid_overclaim_falsified"),
+    ("grid-RAS starts failed", "grid_inside_failure_rate"),
+)
+POLICY_NAMES = {"ras": "pi_RAS", "ra": "RA policy"}
+STAGE_SCORES = {"H": "AS", "V": "RAS", "RA": "RA"}
+
+
+def fmt(value) -> str:
+    if value is None:
+        return "–"
+    if isinstance(value, float):
+        return f"{value:.3f}"
+    return str(value)
+
+
+def table(header: list[str], rows: list[list]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(fmt(v) for v in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def suffix(name: str) -> str:
+    """The metric suffix of an adversary (none for the learned one)."""
+    return "" if name == "learned" else f"_{name}"
+
+
+def adversary_rows(metrics: dict, columns) -> list[list]:
+    names = [*metrics.get("eval_adversaries", ["learned"]), "strongest"]
+    rows = []
+    for name in names:
+        seconds = metrics.get(f"eval_seconds_{name}")
+        seconds = None if seconds is None else f"{seconds:.1f}"
+        rows.append([name, *(metrics.get(key + suffix(name)) for _, key in columns), seconds])
+    return rows
+
+
+# ----------------------------------------------------------------- figures
+def read_scalars(path: Path) -> tuple[list[float], list[float]]:
+    """A TorchRL CSVLogger file: ``step,value`` lines."""
+    steps, values = [], []
+    with open(path, newline="") as f:
+        for row in csv.reader(f):
+            if len(row) == 2:
+                steps.append(float(row[0]))
+                values.append(float(row[1]))
+    return steps, values
+
+
+def curves_figure(run_dir: Path, path: Path) -> bool:
+    """Each stage's evaluation score against its updates (``logs/*/scalars/<stage>/eval/score.csv``);
+    ``False`` if the run has no CSV logs."""
+    files = sorted(Path(run_dir).glob("logs/*/scalars/*/eval/score.csv"))
+    if not files:
+        return False
+    fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
+    stages = [f.parent.parent.name for f in files]
+    for f, stage in zip(files, stages):
+        steps, values = read_scalars(f)
+        label = f"stage {stage} ({STAGE_SCORES.get(stage, stage)} set)"
+        if stages.count(stage) > 1:  # several runs logged into this directory: name the run
+            label += f", {f.parents[3].name}"
+        ax.plot(steps, values, marker=".", label=label)
+    ax.set_xlabel("gradient updates")
+    ax.set_ylabel("score (IoU with the grid, or net verified fraction)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
+
+
+def counterexamples_figure(problem: Problem, counterexamples: dict, point, dims, path: Path) -> bool:
+    """Per policy: the re-rolled strongest counterexamples on the slice plane, ``g`` and ``l`` over
+    time; ``False`` if there are none to plot."""
+    policies = [
+        k for k in POLICY_NAMES if len(counterexamples.get(k, {}).get("strongest", {}).get("states", []))
+    ]
+    if not policies:
+        return False
+    names = counterexamples["adversaries"]
+    colors = {name: f"C{i}" for i, name in enumerate(names)}
+    fig, axes = plt.subplots(len(policies), 3, figsize=(15, 4.5 * len(policies)), squeeze=False)
+    for row, key in zip(axes, policies):
+        found = counterexamples[key]["strongest"]
+        states = found["states"]  # [k, T+1, n]
+        which = found["adversary"][: len(states)].tolist()
+        draw_regions(row[0], problem, point, dims)
+        g, l = problem.target_margin(states), problem.safety_margin(states)
+        # each trajectory up to its first safety violation (x: there), or over the whole horizon
+        ends = first_step((l <= 0).T).tolist()
+        for i, traj in enumerate(states):
+            c, end = colors[names[which[i]]], ends[i] + 1
+            row[0].plot(traj[:end, dims[0]], traj[:end, dims[1]], color=c, lw=1)
+            row[0].plot(traj[0, dims[0]], traj[0, dims[1]], "o", color=c, ms=4)
+            if end <= len(traj):
+                row[0].plot(traj[end - 1, dims[0]], traj[end - 1, dims[1]], "x", color=c, ms=5)
+            row[1].plot(g[i, :end], color=c, lw=0.8)
+            row[2].plot(l[i, :end], color=c, lw=0.8)
+        for name in sorted({names[i] for i in which}, key=names.index):
+            row[0].plot([], [], color=colors[name], label=f"falsified by {name}")
+        row[0].legend(fontsize=7, loc="lower left")
+        row[0].set_title(f"{POLICY_NAMES[key]}: {len(states)} counterexamples (o: start, x: unsafe)")
+        for ax, label in ((row[1], "target margin g"), (row[2], "safety margin l")):
+            ax.axhline(0, color="k", lw=0.8)
+            ax.set_xlabel("step")
+            ax.set_ylabel(label)
+            ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return True
+
+
+# ----------------------------------------------------------------- the report
+def write_report(run_dir, problem: Problem, cfg, metrics: dict, counterexamples: dict | None = None) -> Path:
+    """Write ``report.md`` (and ``curves.png``, ``counterexamples.png``) into ``run_dir``."""
+    run_dir = Path(run_dir)
+    point, dims = list(cfg.env.slice.point), tuple(cfg.env.slice.dims)
+    out = [f"# {problem.name}: run report", ""]
+    out += [
+        f"Run directory `{run_dir}`; stage `{cfg.stage}`, seed {cfg.seed}, critic `{cfg.algo.critic}`. "
+        + ", ".join(
+            f"stage {s}: {metrics[f'updates_{s}']} updates"
+            for s in ("H", "V", "RA")
+            if f"updates_{s}" in metrics
+        )
+        + ".",
+        "",
+        "## How good it is, under each adversary",
+        "",
+        f"Protocol of PROBLEMS.md: {fmt(metrics.get('eval_n_inside'))} starts inside the learned RAS "
+        f"set (`V > 0`) and {fmt(metrics.get('eval_n_outside'))} outside, {fmt(metrics.get('eval_steps'))} "
+        "steps; "
+        "`pi_RAS` and the RA policy meet each adversary under the same rule. `strongest`: a start succeeds "
+        "only if it succeeds against every adversary above it (the learned one included).",
+        "",
+        table(["adversary", *(h for h, _ in COLUMNS), "seconds"], adversary_rows(metrics, COLUMNS)),
+        "",
+    ]
+    if "grid_overclaim_share" in metrics:
+        out += [
+            "### Against the grid's exact RAS set",
+            "",
+            f"{fmt(metrics['grid_overclaim_share'])} of the starts inside the learned RAS set lie outside "
+            "the grid's (overclaims: a strong adversary should make them fail); starts inside the grid's "
+            "set that `pi_RAS` fails show the learned policy's own suboptimality.",
+            "",
+            table(
+                ["adversary", *(h for h, _ in GRID_COLUMNS)],
+                [r[:-1] for r in adversary_rows(metrics, GRID_COLUMNS)],
+            ),
+            "",
+        ]
+    out += ["## What was learned", ""]
+    ious = [
+        f"{name} IoU with the grid {fmt(metrics[k])}"
+        for name, k in (("AS", "as_iou_vs_grid"), ("RAS", "ras_iou_vs_grid"), ("RA", "ra_iou_vs_grid"))
+        if k in metrics
+    ]
+    if ious:
+        out += ["; ".join(ious) + ".", ""]
+    if (run_dir / "sets.png").is_file():
+        out += [
+            "![learned sets](sets.png)",
+            "",
+            f"Learned sets on the slice through {point} (dims {list(dims)}).",
+            "",
+        ]
+    out += ["### Learning curves", ""]
+    if curves_figure(run_dir, run_dir / "curves.png"):
+        out += ["![learning curves](curves.png)", ""]
+    else:
+        out += [f"No CSV logs under `logs/` (this run used logger={cfg.logger.name}).", ""]
+    out += ["## Where it fails", ""]
+    if counterexamples is not None:
+        rows = []
+        for key, label in POLICY_NAMES.items():
+            if key in counterexamples:
+                rows.append(
+                    [
+                        label,
+                        *(
+                            len(counterexamples[key][n]["x0"])
+                            for n in [*counterexamples["adversaries"], "strongest"]
+                        ),
+                    ]
+                )
+        out += [
+            "Counterexamples: starts inside the learned RAS set that fail, per adversary (all stored in "
+            "`counterexamples.pt`: start state and disturbance sequence, replayable with "
+            "`ras_torchrl.adversaries.OpenLoop`).",
+            "",
+            table(["policy", *counterexamples["adversaries"], "strongest"], rows),
+            "",
+        ]
+        if counterexamples_figure(problem, counterexamples, point, dims, run_dir / "counterexamples.png"):
+            out += [
+                "![counterexamples](counterexamples.png)",
+                "",
+                "The first strongest-adversary counterexamples, re-rolled with their exact disturbance "
+                f"sequences, on the slice plane (dims {list(dims)}; other coordinates move freely in higher "
+                "dimensions) and their margins over time.",
+                "",
+            ]
+        else:
+            out += [
+                "No counterexample: every start inside the learned RAS set succeeded against every "
+                "adversary.",
+                "",
+            ]
+    path = run_dir / "report.md"
+    path.write_text("\n".join(out))
+    return path
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description="Rebuild report.md of a run directory from its files.")
+    parser.add_argument("run_dir", type=Path)
+    args = parser.parse_args()
+    cfg = OmegaConf.load(args.run_dir / "config.yaml")
+    problem = get_problem(cfg.env.name, **OmegaConf.to_container(cfg.env.overrides))
+    metrics = json.loads((args.run_dir / "metrics.json").read_text())
+    cx = args.run_dir / "counterexamples.pt"
+    counterexamples = torch.load(cx, weights_only=True) if cx.is_file() else None
+    print(write_report(args.run_dir, problem, cfg, metrics, counterexamples))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,177 @@
+"""The evaluation's adversaries (ras_torchrl/adversaries.py): they find what the grid says exists,
+their failures are real, the strongest summary, the best response's direction, the report."""
+
+from pathlib import Path
+
+import pytest
+import torch
+from omegaconf import OmegaConf
+from torch import nn
+
+from envs import get_problem
+from ras_torchrl.adversaries import (
+    Arena,
+    Attack,
+    BestResponseSettings,
+    GradientSettings,
+    OpenLoop,
+    gradient_falsify,
+    play,
+    smooth_robustness,
+    train_best_response,
+)
+from ras_torchrl.data import sample_where
+from ras_torchrl.evaluate import strongest
+from ras_torchrl.report import write_report
+from ras_torchrl.rollout import ras_task_success, rollout
+from ras_torchrl.tabular import policies
+from ras_torchrl.tabular.solver import solve
+
+DI = get_problem("double_integrator")
+
+
+def no_disturbance(x):
+    return torch.zeros(*x.shape[:-1], DI.disturbance_dim)
+
+
+@pytest.fixture(scope="module")
+def grid():
+    """The double integrator's grid solution (coarse) and its greedy pi_RAS."""
+    ref = solve(DI, resolution=101, control_points=7, disturbance_points=5, tolerance=1e-4)
+    return ref, policies.GridSwitchingPolicy(ref)
+
+
+def test_strongest_adversary_falsifies_what_the_grid_says_it_must(grid):
+    """A V that claims the whole box: starts outside the grid's RAS set where the grid's own pi_RAS
+    succeeds against the learned (here: no) disturbance must fail against a strong adversary, and
+    every failure it reports replays to a failure; inside the grid's set it finds (almost) none."""
+    ref, pi = grid
+    steps, gen = 100, torch.Generator().manual_seed(0)
+    x = DI.sample(800, generator=gen)
+    v = policies.value_at(ref, "V", x)
+    naive_ok = ras_task_success(DI, rollout(DI, x, pi.control, no_disturbance, steps))
+    overclaimed = x[(v < -0.05) & naive_ok][:40]  # claimed by V = 1, outside the grid's RAS set
+    inside = x[v > 0.05][:40]
+    assert len(overclaimed) == 40 and len(inside) == 40
+    arena = Arena(DI, steps, no_disturbance, generator=gen)  # the default budget
+    names = ("learned", "gradient")
+    for starts, most, at_most in ((overclaimed, 0.85, 1.0), (inside, 0.0, 0.1)):
+        attacks = {"learned": arena.attack("learned", pi.control, starts)}
+        attacks["gradient"] = arena.attack("gradient", pi.control, starts, attacks["learned"])
+        summary, _ = strongest(attacks, names)
+        falsified = float((~summary.success).float().mean())
+        assert most <= falsified <= at_most, falsified
+        # every counterexample is real: its exact sequence, re-rolled, fails again
+        bad = ~summary.success
+        d = summary.disturbances[:, bad]
+        replay = rollout(DI, starts[bad], pi.control, OpenLoop(d), steps)
+        assert not ras_task_success(DI, replay).any()
+        assert (d.abs() <= DI.d_max).all()
+
+
+def test_gradient_search_is_batched_over_restarts_and_stops_when_falsified():
+    """Restart 0 is the given attack's sequence: its failures are kept without a search; the
+    result is a replay of the sequences found (``play`` of an ``OpenLoop``)."""
+    gen = torch.Generator().manual_seed(0)
+    x0 = DI.sample(64, generator=gen)
+
+    def pd(x):  # a smooth, weak controller towards the origin
+        return 3 * torch.tanh(-(x[..., :1] + x[..., 1:]) / 3)
+
+    steps = 60
+    first = play(DI, x0, pd, no_disturbance, steps)
+    s = GradientSettings(iterations=3, restarts=3, batch=50)  # several chunks of starts
+    attack = gradient_falsify(DI, pd, x0, steps, s, gen, first)
+    assert attack.disturbances.shape == (steps, 64, 1)
+    assert (attack.success <= first.success).all()  # never worse than restart 0
+    again = play(DI, x0, pd, OpenLoop(attack.disturbances), steps)
+    assert torch.equal(again.success, attack.success)
+    # the soft robustness bounds the exact one from below: positive => the RAS task is done
+    states = rollout(DI, x0, pd, OpenLoop(attack.disturbances), steps)
+    rob = smooth_robustness(DI, states, 0.05)
+    assert (ras_task_success(DI, states)[rob > 0]).all()
+
+
+def test_strongest_is_success_against_every_adversary():
+    t = torch.tensor
+    attacks = {
+        "a": Attack(t([True, True, False, True]), t([True, True, True, False]), torch.zeros(3, 4, 1)),
+        "b": Attack(t([True, False, True, True]), t([True, True, False, True]), torch.ones(3, 4, 1)),
+    }
+    summary, first = strongest(attacks, ("a", "b"))
+    assert summary.success.tolist() == [True, False, False, True]
+    assert summary.reached.tolist() == [True, True, False, False]
+    assert first.tolist() == [0, 1, 0, 0]
+    assert summary.disturbances[:, 1].eq(1).all() and summary.disturbances[:, 2].eq(0).all()
+
+
+def test_best_response_trains_the_disturbance_against_a_frozen_control():
+    """No control (u = 0, a frozen module): from rest in T the unperturbed system stays, and a
+    best response of a few hundred updates learns to push it out; the control is never trained."""
+    control = nn.Linear(2, 1)
+    nn.init.zeros_(control.weight), nn.init.zeros_(control.bias)
+    before = [q.clone() for q in control.parameters()]
+    algo = OmegaConf.load(Path(__file__).resolve().parents[1] / "conf" / "algo" / "ddpg.yaml")
+    algo.network.update(actor_hidden=[16], critic_hidden=[32, 32])
+    algo.collector.update(num_envs=32, frames_per_batch=256, updates_per_batch=8, init_random_frames=512)
+    for stage in ("H", "V"):
+        algo.stages[stage].update(batch_size=128, tau=0.05)
+    torch.manual_seed(0)
+    disturbance = train_best_response(DI, control, BestResponseSettings(algo, updates=150))
+    x0 = torch.stack((torch.linspace(-0.5, 0.5, 50), torch.zeros(50)), 1)
+    steps = 60
+    assert ras_task_success(DI, rollout(DI, x0, control, no_disturbance, steps)).all()
+    attack = play(DI, x0, control, disturbance, steps)
+    assert attack.success.float().mean() < 0.2
+    assert (attack.disturbances.abs() <= DI.d_max).all()
+    assert all(torch.equal(a, b) for a, b in zip(before, control.parameters()))
+
+
+def test_sample_where_returns_what_it_finds_and_warns(caplog):
+    gen = torch.Generator().manual_seed(0)
+    x = sample_where(DI, lambda x: DI.target_margin(x) > 0, 100, gen)
+    assert x.shape == (100, 2) and (DI.target_margin(x) > 0).all()
+    with caplog.at_level("WARNING"):
+        none = sample_where(DI, lambda x: x[..., 0] > 10, 5, gen, max_draws=10_000, what="nowhere")
+    assert none.shape == (0, 2) and "found 0 of 5 states in nowhere" in caplog.text
+
+
+def test_report_has_the_adversary_table_curves_and_counterexamples(tmp_path):
+    names = ["learned", "gradient"]
+    metrics = {"eval_adversaries": names, "eval_steps": 20, "eval_n_inside": 3, "eval_n_outside": 2}
+    for s in ("", "_gradient", "_strongest"):
+        metrics |= {f"ras_accuracy{s}": 0.9, f"ras_success_rate{s}": 0.8, f"ra_success_rate{s}": 0.1}
+    metrics |= {"grid_overclaim_share": 0.25, "grid_overclaim_falsified_strongest": 1.0, "updates_H": 30}
+    logs = tmp_path / "logs" / "double_integrator_all" / "scalars"
+    for stage in ("H", "V"):
+        (logs / stage / "eval").mkdir(parents=True)
+        (logs / stage / "eval" / "score.csv").write_text("10,0.1\n20,0.5\n30,0.7\n")
+    x0 = torch.tensor([[0.5, 0.0], [-0.5, 1.0]])
+    d = torch.full((2, 20, 1), 2.0)
+    states = rollout(DI, x0, no_disturbance, OpenLoop(d.transpose(0, 1)), 20).transpose(0, 1)
+    found = {"x0": x0, "disturbances": d, "start": torch.tensor([0, 2])}
+    counterexamples = {
+        "steps": 20,
+        "adversaries": names,
+        "ras": {
+            "learned": found,
+            "gradient": found,
+            "strongest": {**found, "adversary": torch.tensor([1, 0])},
+        },
+    }
+    counterexamples["ras"]["strongest"]["states"] = states
+    torch.save(counterexamples, tmp_path / "counterexamples.pt")
+    cfg = OmegaConf.create(
+        {
+            "stage": "eval",
+            "seed": 0,
+            "algo": {"critic": "value"},
+            "logger": {"name": "csv"},
+            "env": {"slice": {"dims": [0, 1], "point": [0, 0]}},
+        }
+    )
+    text = write_report(tmp_path, DI, cfg, metrics, torch.load(tmp_path / "counterexamples.pt")).read_text()
+    assert "| strongest | 0.900 | 0.800 |" in text and "| gradient |" in text
+    assert "curves.png" in text and "counterexamples.png" in text and "0.250 of the starts" in text
+    for png in ("curves.png", "counterexamples.png"):
+        assert (tmp_path / png).stat().st_size > 5_000
