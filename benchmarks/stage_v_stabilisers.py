@@ -54,12 +54,16 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--parallel", type=int, default=2)
     parser.add_argument("--out", type=Path, default=Path("outputs/stabilisers"))
+    parser.add_argument("--plot", type=Path, help="also draw the curves into this PNG")
+    parser.add_argument("--no-run", action="store_true", help="only print (and plot) finished runs")
     args = parser.parse_args()
     unknown = set(args.variants) - set(VARIANTS)
     if unknown:
         parser.error(f"unknown variants {sorted(unknown)}; valid: {', '.join(VARIANTS)}")
 
     pending = [v for v in args.variants if not (args.out / v / "checkpoints" / "V_last.pt").is_file()]
+    if args.no_run:
+        pending = []
     running: list[tuple[str, subprocess.Popen, float]] = []
     while pending or running:
         while pending and len(running) < args.parallel:
