@@ -103,12 +103,31 @@ def main() -> None:
     for s in steps:
         row = " ".join(f"{scores[v][s]:>12.3f}" if s in scores[v] else f"{'':>12}" for v in args.variants)
         print(f"{s:>8} {row}")
-    print(
-        f"{'best':>8} "
-        + " ".join(f"{max(scores[v].values(), default=float('nan')):>12.3f}" for v in args.variants)
-    )
+    best = {v: max(scores[v].values(), default=float("nan")) for v in args.variants}
     last = {v: scores[v][max(scores[v])] if scores[v] else float("nan") for v in args.variants}
-    print(f"{'last':>8} " + " ".join(f"{last[v]:>12.3f}" for v in args.variants))
+    for label, row in (("best", best), ("last", last)):
+        print(f"{label:>8} " + " ".join(f"{row[v]:>12.3f}" for v in args.variants))
+    if args.plot:
+        plot(scores, args.plot, f"{args.env}: stage V score against updates (seed {args.seed})")
+
+
+def plot(scores: dict[str, dict[int, float]], path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, sc in scores.items():
+        if sc:
+            steps = sorted(sc)
+            ax.plot(steps, [sc[s] for s in steps], marker="o", ms=3, label=name)
+    ax.axhline(0, color="k", lw=0.5)
+    ax.set(xlabel="stage-V updates", ylabel="score (TP - FP) / n", title=title)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    print(f"wrote {path}")
 
 
 if __name__ == "__main__":
