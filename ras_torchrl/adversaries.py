@@ -337,7 +337,7 @@ def gradient_falsify(
     z = ((seqs[:, :horizon] - mid) / half).clamp(-1, 1).requires_grad_()  # [R, K, B, m]
     adam = torch.optim.Adam([z], lr=s.lr)
     best_restart = torch.zeros(b, dtype=torch.long, device=device)
-    best_head = z.detach()[0].clone()  # [K, B, m]
+    best_head = seqs[0, :horizon].clone()  # [K, B, m]: restart 0 exactly, until the search beats it
     best_rob = torch.full((b,), torch.inf, device=device)
     failed = torch.zeros(b, dtype=torch.bool, device=device) if first is None else ~first.success
     chunk_size = max(1, s.batch // s.restarts)
@@ -369,7 +369,9 @@ def gradient_falsify(
                 better = low_rob < best_rob[idx]
                 best_rob[idx] = torch.where(better, low_rob, best_rob[idx])
                 best_restart[idx] = torch.where(better, which, best_restart[idx])
-                head = zc.detach()[which, :, torch.arange(c, device=device)].transpose(0, 1)  # [K, c, m]
+                head = d.detach().view(horizon, r, c, m)[
+                    :, which, torch.arange(c, device=device)
+                ]  # [K, c, m]
                 best_head[:, idx] = torch.where(better[:, None], head, best_head[:, idx])
                 failed[idx] |= fail.view(r, c).any(0)
         bar.set_postfix(falsified=f"{int(failed.sum())}/{b}")
@@ -379,7 +381,7 @@ def gradient_falsify(
                 z.clamp_(-1, 1)
     bar.close()
     sequence = seqs[best_restart, :, torch.arange(b, device=device)].transpose(0, 1).clone()  # [T, B, m]
-    sequence[:horizon] = mid + half * best_head
+    sequence[:horizon] = best_head
     with torch.no_grad():
         attack = play(problem, x0, control, OpenLoop(sequence), steps)
     found = int(failed.sum())

@@ -4,8 +4,9 @@
   IoU with the tabular sets on 2-D problems, otherwise the net verified fraction of the predicted
   set against batched rollouts (states it claims correctly minus states it claims wrongly).
 - :func:`evaluate_claims`: Claim 2 (set accuracy of ``{V > 0}``) and Claim 3 (RAS success of
-  ``pi_RAS`` vs the RA policy), under the learned disturbance and under stronger adversaries
-  (random bang-bang, sampled one-step worst case).
+  ``pi_RAS`` vs the RA policy), under the learned disturbance, under the stronger adversaries of
+  :mod:`ras_torchrl.adversaries`, and under all of them at once (:func:`strongest`); with the
+  exact RAS set (the grid's, 2-D), which of the learned set's overclaims each adversary catches.
 """
 
 from __future__ import annotations
