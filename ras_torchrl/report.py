@@ -242,6 +242,8 @@ def write_report(run_dir, problem: Problem, cfg, metrics: dict, counterexamples:
                 "dimensions) and their margins over time.",
                 "",
             ]
+        elif not metrics.get("eval_n_inside"):
+            out += ["The learned RAS set is empty: no start inside it to falsify.", ""]
         else:
             out += [
                 "No counterexample: every start inside the learned RAS set succeeded against every "
