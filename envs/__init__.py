@@ -5,11 +5,22 @@
 >>> par_env = envs.make_parallel_env("harvester", max_steps=200)
 >>> env = envs.make_torchrl_env("harvester", num_envs=1024)
 
+Your own problem: a subclass of ``envs.Problem`` in your module, ``envs.register_problem(MyProblem)``
+(checked by ``envs.validate_problem``), then ``envs.get_problem(MyProblem.name)`` and the envs above
+by its name; on the command line ``env=custom env.problem=my_module:MyProblem``.
+
 The PettingZoo and TorchRL views are imported on first use: ``import envs`` needs only torch.
 """
 
 import importlib
 
+from .custom import (
+    ProblemError,
+    load_problem_class,
+    problem_from_config,
+    register_problem,
+    validate_problem,
+)
 from .problem import Problem, wrap_angle
 from .registry import PROBLEMS, get_problem, problem_class
 
@@ -20,7 +31,19 @@ _LAZY = {
     "make_torchrl_env": ".torchrl_env",
 }
 
-__all__ = ["PROBLEMS", "Problem", "get_problem", "problem_class", "wrap_angle", *_LAZY]
+__all__ = [
+    "PROBLEMS",
+    "Problem",
+    "ProblemError",
+    "get_problem",
+    "load_problem_class",
+    "problem_class",
+    "problem_from_config",
+    "register_problem",
+    "validate_problem",
+    "wrap_angle",
+    *_LAZY,
+]
 
 
 def __getattr__(name: str):

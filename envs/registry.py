@@ -1,4 +1,5 @@
-"""Name -> problem class registry and ``get_problem``."""
+"""Name -> problem class registry and ``get_problem`` (user problems join it through
+``envs.register_problem``, see ``envs/custom.py``)."""
 
 from __future__ import annotations
 
@@ -36,14 +37,24 @@ def get_problem(name: str, **overrides) -> Problem:
         )
     clean = {}
     for key, value in overrides.items():
-        default = fields[key].default
-        if isinstance(default, tuple):
+        default, kind = fields[key].default, fields[key].type
+        if isinstance(default, bool) or kind in ("bool", bool):
+            if not isinstance(value, bool):
+                raise ValueError(f"{name}.{key} must be true or false, got {value!r}")
+        elif isinstance(default, str) or kind in ("str", str):
+            value = str(value)
+        elif kind in ("int", int):
+            if isinstance(value, bool) or int(value) != value:
+                raise ValueError(f"{name}.{key} must be an integer, got {value!r}")
+            value = int(value)
+        elif isinstance(default, tuple):
             value = tuple(float(v) for v in value)
             if len(value) != len(default):
                 raise ValueError(f"{name}.{key} needs {len(default)} numbers, got {len(value)}")
         else:
             value = float(value)
-        if not all(math.isfinite(v) for v in (value if isinstance(value, tuple) else (value,))):
+        numbers = value if isinstance(value, tuple) else (value,)
+        if not all(math.isfinite(v) for v in numbers if isinstance(v, float)):
             raise ValueError(f"{name}.{key} must be finite, got {value!r}")
         clean[key] = value
     if clean.get("dt", 1.0) <= 0:
