@@ -11,7 +11,7 @@ from pathlib import Path
 import hydra
 import torch
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 import envs
 
@@ -21,17 +21,38 @@ _HERE = Path(__file__).resolve().parent
 CONFIG_DIR = _HERE / "conf" if (_HERE / "conf").is_dir() else _HERE.parent / "conf"
 
 
+def resolve_slice(cfg: DictConfig, problem: envs.Problem) -> None:
+    """Check ``env.slice`` (the plane of the figures) and fill a null ``point`` with the centre of
+    the sampling box."""
+    plane = cfg.env.get("slice")
+    if plane is None:
+        return
+    n, dims = problem.state_dim, list(plane.dims)
+    if len(dims) != 2 or len(set(dims)) != 2 or not all(isinstance(i, int) and 0 <= i < n for i in dims):
+        raise ValueError(f"env.slice.dims must be two distinct state indices in [0, {n}), got {dims}")
+    if plane.point is None:
+        low, high = problem.sample_bounds
+        with open_dict(cfg):
+            cfg.env.slice.point = [(lo + hi) / 2 for lo, hi in zip(low, high)]
+    elif len(plane.point) != n:
+        raise ValueError(f"env.slice.point needs {n} numbers (one per state), got {len(plane.point)}")
+
+
 @hydra.main(config_path=str(CONFIG_DIR), config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> dict:
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     if cfg.get("threads"):
         torch.set_num_threads(int(cfg.threads))
-    problem = envs.get_problem(cfg.env.name, **OmegaConf.to_container(cfg.env.overrides, resolve=True))
+    # a registered problem, or env.problem=<module>:<Class> (env=custom), checked before any work
+    problem = envs.problem_from_config(
+        cfg.env.name, cfg.env.get("problem"), OmegaConf.to_container(cfg.env.overrides, resolve=True)
+    )
+    resolve_slice(cfg, problem)
     OmegaConf.save(cfg, run_dir / "config.yaml", resolve=True)
     if cfg.algo.name == "tabular":
         from ras_torchrl.tabular.run import run
 
-        metrics = run(problem, cfg.algo, run_dir)
+        metrics = run(problem, cfg.algo, run_dir, cfg.env.get("slice"))
     elif cfg.algo.name == "ddpg":
         from ras_torchrl.pipeline import Pipeline
 

@@ -1,7 +1,7 @@
-"""``algo=tabular``: solve a problem on a grid, write metrics, value grids and figures.
+"""``algo=tabular``: solve a 2-D or 3-D problem on a grid, write metrics, value grids and figures.
 
-Called by the Hydra entry point as ``run(problem, cfg.algo, run_dir)``; the keys of ``cfg`` are
-documented in ``conf/algo/tabular.yaml``.
+Called by the Hydra entry point as ``run(problem, cfg.algo, run_dir, cfg.env.slice)``; the keys of
+``cfg`` are documented in ``conf/algo/tabular.yaml``.
 """
 
 from __future__ import annotations
@@ -31,11 +31,23 @@ def _trajectory(solution, start, steps):
     return states[:, 0], (int(stay[0]) if len(stay) else None), success
 
 
-def run(problem, cfg, run_dir: pathlib.Path) -> dict:
-    """Solve ``problem`` with the tabular solver; write ``metrics.json``, ``values.npz`` and PNGs."""
+def run(problem, cfg, run_dir: pathlib.Path, plane=None) -> dict:
+    """Solve ``problem`` (2-D or 3-D) with the tabular solver; write ``metrics.json``, ``values.npz``
+    and PNGs. ``plane`` is ``env.slice`` (``dims`` and ``point``; null point: the sampling box's
+    centre): the figures of a 3-D problem show that plane through the nearest grid nodes."""
     run_dir = pathlib.Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
+    dims = tuple(plane["dims"]) if plane is not None else (0, 1)
+    point = None if plane is None or plane.get("point") is None else [float(v) for v in plane["point"]]
+    start = cfg.get("trajectory_start")
+    if start is None:  # the slice point, else the sampling box's centre
+        start = point if point is not None else [(lo + hi) / 2 for lo, hi in zip(*problem.sample_bounds)]
+    if len(start) != problem.state_dim:
+        raise ValueError(
+            f"algo.trajectory_start needs {problem.state_dim} numbers for {problem.name}, got {list(start)}"
+        )
     solution = solve_from_config(problem, cfg)
+    section = figures.make_plane(solution, dims, point)
     metrics = {
         **solution.volumes(),
         "solve_seconds": solution.solve_seconds,
@@ -63,16 +75,26 @@ def run(problem, cfg, run_dir: pathlib.Path) -> dict:
             oracle_as_volume=kernel.area,
             oracle_ras_volume=ras.area,
         )
-    if problem.state_dim == 2:
-        states, switch, success = _trajectory(solution, list(cfg.trajectory_start), cfg.trajectory_steps)
+    if bool(solution.ras_set.any()):
+        states, switch, success = _trajectory(solution, [float(v) for v in start], cfg.trajectory_steps)
         metrics["trajectory"] = {
             "start": states[0].tolist(),
             "switch_step": switch,
             "ras_task_success": success,
         }
-        figures.value_heatmaps(solution, run_dir / "values_H_Hg.png")
-        figures.ras_set_figure(solution, run_dir / "ras_set.png", clbf_mask, states, switch)
-        figures.ra_vs_ras_figure(solution, run_dir / "ra_vs_ras.png")
+    else:
+        states = switch = None
+        metrics["trajectory"] = None
+    if section.fixed:
+        metrics["figure_slice"] = {
+            "dims": list(section.dims),
+            "point": {
+                problem.state_names[i]: float(solution.grid.axes[i][k]) for i, k in section.fixed.items()
+            },
+        }
+    figures.value_heatmaps(solution, run_dir / "values_H_Hg.png", section)
+    figures.ras_set_figure(solution, run_dir / "ras_set.png", clbf_mask, states, switch, section)
+    figures.ra_vs_ras_figure(solution, run_dir / "ra_vs_ras.png", section)
     grids = {
         "H": solution.H,
         "H_g": solution.H_g,

@@ -156,8 +156,13 @@ def solve(
     )
 
 
+#: the keys of ``three_d`` in ``conf/algo/tabular.yaml``: they replace the top-level ones in 3-D
+THREE_D_KEYS = ("resolution", "control_points", "disturbance_points")
+
+
 def solve_from_config(problem, cfg, **overrides) -> TabularSolution:
-    """``solve`` with the keys of ``conf/algo/tabular.yaml`` (``overrides`` take precedence)."""
+    """``solve`` with the keys of ``conf/algo/tabular.yaml`` (``overrides`` take precedence); a 3-D
+    problem takes ``resolution``, ``control_points`` and ``disturbance_points`` from ``three_d``."""
     keys = (
         "resolution",
         "control_points",
@@ -168,4 +173,11 @@ def solve_from_config(problem, cfg, **overrides) -> TabularSolution:
         "device",
         "progress",
     )
-    return solve(problem, **{**{k: cfg[k] for k in keys}, **overrides})
+    settings = {k: cfg[k] for k in keys}
+    three_d = cfg.get("three_d") if problem.state_dim == 3 else None
+    if three_d:
+        unknown = sorted(set(three_d) - set(THREE_D_KEYS))
+        if unknown:
+            raise ValueError(f"unknown key(s) {unknown} in three_d; valid: {', '.join(THREE_D_KEYS)}")
+        settings.update({k: three_d[k] for k in three_d if three_d[k] is not None})
+    return solve(problem, **{**settings, **overrides})

@@ -1,0 +1,1 @@
+"""User-defined RAS problems, outside the package: ``env=custom env.problem=examples.<module>:<Class>``."""
