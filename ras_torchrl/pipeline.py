@@ -130,8 +130,8 @@ class Pipeline:
 
     # ----------------------------------------------------------------- helpers
     def reference(self):
-        """The tabular solution of a 2-D problem (ground truth for IoU), else ``None``."""
-        if self.problem.state_dim != 2 or not self.cfg.eval.grid_reference:
+        """The tabular solution of a 2-D or 3-D problem (ground truth for IoU), else ``None``."""
+        if self.problem.state_dim not in (2, 3) or not self.cfg.eval.grid_reference:
             return None
         if self._reference is None:
             from .tabular.solver import solve_from_config
@@ -247,13 +247,13 @@ class Pipeline:
                 self.cfg.seed,
                 tuple(e.adversaries),
                 e.worst_case_samples,
-                GradientSettings(**e.gradient),
-                BestResponseSettings(
+                gradient=GradientSettings(**e.gradient),
+                best_response=BestResponseSettings(
                     self.cfg.algo, hg_threshold=v_ckpt["hg_threshold"], seed=self.cfg.seed, **e.best_response
                 ),
-                self.grid_ras_set(),
-                e.plot_counterexamples,
-                e.progress_bar,
+                truth=self.grid_ras_set(),
+                plotted=e.plot_counterexamples,
+                progress=e.progress_bar,
             )
             log.info("eval: claims done in %.1f s", time.perf_counter() - start)
             torch.save(counterexamples, self.run_dir / "counterexamples.pt")
@@ -332,7 +332,8 @@ class Pipeline:
             for need in NEEDS.get(stage, ()):
                 if need not in plan[:i]:
                     self._load(need, f"stage {stage}", only_check=True)
-        logger = make_logger(self.cfg.logger, self.run_dir, f"{self.problem.name}_{self.cfg.stage}")
+        hparams = OmegaConf.to_container(self.cfg, resolve=True)  # the run's config, as hyperparameters
+        logger = make_logger(self.cfg.logger, self.run_dir, f"{self.problem.name}_{self.cfg.stage}", hparams)
         for stage in plan:
             if stage == "eval":
                 self.evaluate()
