@@ -244,6 +244,19 @@ def test_multirun_sweep_gives_one_run_dir_per_seed(tmp_path, launcher):
     assert all(json.loads(m.read_text())["updates_H"] == 10 for m in metrics)
 
 
+def test_csv_logger_records_the_config_as_hyperparameters(tmp_path):
+    from omegaconf import OmegaConf
+
+    from ras_torchrl.logger import make_logger
+
+    cfg = compose(["env=harvester", "algo.stages.V.gamma=0.97"])
+    logger = make_logger(cfg.logger, tmp_path, "run", OmegaConf.to_container(cfg, resolve=True))
+    logger.log_scalar("H/loss_value", 1.0, step=1)
+    hparams = (tmp_path / "logs" / "run" / "texts" / "hparams0.txt").read_text().splitlines()
+    assert "algo.stages.V.gamma: 0.97" in hparams and "env.name: harvester" in hparams
+    assert (tmp_path / "logs" / "run" / "scalars" / "H" / "loss_value.csv").is_file()
+
+
 def test_wandb_logger_runs_offline(tmp_path):
     env = {k: v for k, v in os.environ.items() if not k.startswith("WANDB")}
     proc = subprocess.run(
