@@ -25,7 +25,7 @@ DUBINS = "env.problem=examples.dubins_wind:DubinsWind"
 def registry():
     """Every test starts and ends with the built-in registry (plus DubinsWind)."""
     saved = dict(envs.PROBLEMS)
-    register_problem(DubinsWind)
+    register_problem(DubinsWind, replace=True)  # the README's copy may hold the name
     yield
     envs.PROBLEMS.clear()
     envs.PROBLEMS.update(saved)
