@@ -4,7 +4,7 @@ Not in the paper. It lives outside the package and runs everywhere a built-in pr
 
     python -m ras_torchrl env=custom env.problem=examples.dubins_wind:DubinsWind algo=tabular
     python -m ras_torchrl env=custom env.problem=examples.dubins_wind:DubinsWind stage=all
-    python -m ras_torchrl env=custom env.problem=examples.dubins_wind:DubinsWind env.overrides.wind_max=0.1
+    python -m ras_torchrl env=custom env.problem=examples.dubins_wind:DubinsWind +env.overrides.wind_max=0.1
 
 State ``(x, y, theta)`` (``theta`` periodic), control the turn rate ``omega``, disturbance the wind
 velocity ``(w_x, w_y)``, which is added to the position update; the speed is constant::

@@ -11,6 +11,7 @@ is ``gamma**t`` times the margin at the forced exit and can be arbitrarily close
 from __future__ import annotations
 
 import dataclasses
+import logging
 import time
 
 import torch
@@ -19,6 +20,8 @@ from tqdm.auto import tqdm
 from .actions import action_set
 from .bellman import GridGame, TargetRule, backup, make_game
 from .grid import Grid, make_grid
+
+log = logging.getLogger(__name__)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -127,6 +130,13 @@ def solve(
     grid = make_grid(problem, resolution, dtype=dtype, device=device)
     controls = action_set(problem, "control", control_points, dtype, device)
     disturbances = action_set(problem, "disturbance", disturbance_points, dtype, device)
+    log.info(
+        "grid solver: %s nodes (periodic: %s), %d controls x %d disturbances",
+        "x".join(map(str, grid.shape)),
+        [problem.state_names[i] for i, p in enumerate(grid.periodic) if p] or "none",
+        len(controls),
+        len(disturbances),
+    )
     game = make_game(problem, grid, controls, disturbances)
     nodes = grid.points()
     g, l = problem.target_margin(nodes), problem.safety_margin(nodes)
