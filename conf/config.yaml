@@ -65,7 +65,8 @@ eval:
   # set quality during training (picks the best checkpoint): rollouts when there is no grid
   train_states: 1000
   train_steps: 200
-  # 2-D problems: compare with the tabular sets (IoU) on the grid of eval.grid (= algo/tabular.yaml)
+  # 2-D and 3-D problems: compare with the tabular sets (IoU) on the grid of eval.grid
+  # (= algo/tabular.yaml; 3-D problems use eval.grid.three_d)
   grid_reference: true
 
 hydra:
