@@ -87,42 +87,41 @@ def main() -> None:
         f"{torch.get_num_threads()} threads, median of {args.repeats}; "
         f"best_response: {dict(e.best_response)}, gradient: {dataclasses.asdict(gradient)}"
     )
-    seconds: dict[str, list[float]] = {}
-    falsified: dict[str, float] = {}
-    for _ in range(args.repeats):
-        for name in args.adversaries:
-            with torch.no_grad():  # as stage=eval
-                m, _ = evaluate_claims(
-                    p, h, v, ra, hg_threshold, n_in, n_out, steps, cfg.seed, (name,), e.worst_case_samples,
-                    gradient, best_response,
-                )  # fmt: skip
-            seconds.setdefault("learned", []).append(m["eval_seconds_learned"])
-            seconds.setdefault(name, []).append(m[f"eval_seconds_{name}"])
-            falsified[name] = m[f"ras_success_rate_{name}"]
-            falsified["learned"] = m["ras_success_rate"]
-        if "gradient" in args.adversaries:  # every start searched: one iteration, then the replay
-            pi = SwitchingPolicy(p, h, v, hg_threshold)
-            x0 = p.sample(n_in + n_out, generator=torch.Generator().manual_seed(cfg.seed))
-            one = dataclasses.replace(gradient, iterations=1)
-            start = time.perf_counter()
-            with torch.enable_grad():
-                gradient_falsify(p, pi, x0, steps, one, torch.Generator().manual_seed(0))
-            t_one = time.perf_counter() - start
-            x_ra = x0[:n_in]
-            start = time.perf_counter()
-            with torch.enable_grad():
-                gradient_falsify(p, ra.control_policy, x_ra, steps, one, torch.Generator().manual_seed(0))
-            t_one += time.perf_counter() - start
-            seconds.setdefault("gradient bound", []).append(t_one * gradient.iterations)
-    print(f"{'adversary':<16} {'seconds':>9}   (pi_RAS + RA; RAS success against it)")
+
+    def claims(names):
+        with torch.no_grad():  # as stage=eval
+            return evaluate_claims(
+                p, h, v, ra, hg_threshold, n_in, n_out, steps, cfg.seed, names, e.worst_case_samples,
+                gradient, best_response,
+            )[0]  # fmt: skip
+
+    def gradient_bound() -> float:
+        """One iteration with every start searched (no learned restart to skip), times the budget."""
+        pi = SwitchingPolicy(p, h, v, hg_threshold)
+        x0 = p.sample(n_in + n_out, generator=torch.Generator().manual_seed(cfg.seed))
+        one = dataclasses.replace(gradient, iterations=1)
+        start = time.perf_counter()
+        with torch.enable_grad():
+            for control, x in ((pi, x0), (ra.control_policy, x0[:n_in])):
+                gradient_falsify(p, control, x, steps, one, torch.Generator().manual_seed(0))
+        return (time.perf_counter() - start) * gradient.iterations
+
+    print(f"{'adversary':<16} {'seconds':>9}   (pi_RAS + RA; pi_RAS success inside the set against it)")
     total = 0.0
-    for name, values in seconds.items():
-        median = statistics.median(values)
-        total += median if name != "gradient bound" else 0.0
-        rate = falsified.get(name)
-        note = "" if rate is None else f"   ras_success_rate {rate:.3f}"
-        print(f"{name:<16} {median:>9.1f}{note}")
-    print(f"{'total':<16} {total:>9.1f}   (learned counted once per repeat set)")
+    for name in (
+        "learned",
+        *args.adversaries,
+        *(("gradient bound",) if "gradient" in args.adversaries else ()),
+    ):
+        if name == "gradient bound":
+            print(f"{name:<16} {statistics.median(gradient_bound() for _ in range(args.repeats)):>9.1f}")
+            continue
+        runs = [claims(() if name == "learned" else (name,)) for _ in range(args.repeats)]
+        median = statistics.median(m[f"eval_seconds_{name}"] for m in runs)
+        rate = runs[0]["ras_success_rate" + ("" if name == "learned" else f"_{name}")]
+        total += median
+        print(f"{name:<16} {median:>9.1f}   {'-' if rate is None else f'{rate:.3f}'}", flush=True)
+    print(f"{'total':<16} {total:>9.1f}   (every adversary once; the bound not counted)")
 
 
 if __name__ == "__main__":

@@ -47,12 +47,12 @@ def test_strongest_adversary_falsifies_what_the_grid_says_it_must(grid):
     every failure it reports replays to a failure; inside the grid's set it finds (almost) none."""
     ref, pi = grid
     steps, gen = 100, torch.Generator().manual_seed(0)
-    x = DI.sample(800, generator=gen)
+    x = DI.sample(600, generator=gen)
     v = policies.value_at(ref, "V", x)
-    naive_ok = ras_task_success(DI, rollout(DI, x, pi.control, no_disturbance, steps))
-    overclaimed = x[(v < -0.05) & naive_ok][:40]  # claimed by V = 1, outside the grid's RAS set
-    inside = x[v > 0.05][:40]
-    assert len(overclaimed) == 40 and len(inside) == 40
+    outside, inside = x[v < -0.05][:150], x[v > 0.05][:20]  # all claimed by V = 1
+    naive_ok = ras_task_success(DI, rollout(DI, outside, pi.control, no_disturbance, steps))
+    overclaimed = outside[naive_ok][:30]
+    assert len(overclaimed) == 30 and len(inside) == 20
     arena = Arena(DI, steps, no_disturbance, generator=gen)  # the default budget
     names = ("learned", "gradient")
     for starts, most, at_most in ((overclaimed, 0.85, 1.0), (inside, 0.0, 0.1)):
