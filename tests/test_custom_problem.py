@@ -3,14 +3,12 @@
 import dataclasses
 import json
 import math
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from cli import run_cli
 from omegaconf import OmegaConf
 
 import envs
@@ -220,19 +218,7 @@ def test_loading_a_class_by_module_and_name(tmp_path, monkeypatch):
 
 # ----------------------------------------------------------------- CLI
 def cli(args, cwd=ROOT, check=True):
-    env = {**os.environ, "WANDB_MODE": "disabled", "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1"}
-    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
-    proc = subprocess.run(
-        [sys.executable, "-m", "ras_torchrl", "threads=1", *args],
-        cwd=cwd,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    if check and proc.returncode != 0:
-        raise AssertionError(f"exit {proc.returncode}\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
-    return proc
+    return run_cli(["threads=1", *args], cwd, check, pythonpath=[ROOT])
 
 
 def test_cli_rejects_a_broken_problem_before_any_work(tmp_path):

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from cli import run_cli as run
 
 from envs import get_problem
 from envs.torchrl_env import make_torchrl_env
@@ -45,22 +46,6 @@ TINY = [  # experiment=quick, smaller still
     "eval.train_steps=20",
     "eval.grid.resolution=41",
 ]
-
-
-def run(args, cwd=ROOT, check=True, **kw):
-    env = {**os.environ, "WANDB_MODE": "disabled", "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1"}
-    proc = subprocess.run(
-        [sys.executable, "-m", "ras_torchrl", *args],
-        cwd=cwd,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        **kw,
-    )
-    if check and proc.returncode != 0:
-        raise AssertionError(f"exit {proc.returncode}\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
-    return proc
 
 
 def test_stage_all_writes_checkpoints_metrics_and_grid_values(tmp_path):
