@@ -26,7 +26,7 @@ import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from envs import PROBLEMS, get_problem
+from envs import PROBLEMS, problem_from_config
 from ras_torchrl.adversaries import ADVERSARIES, BestResponseSettings, GradientSettings, gradient_falsify
 from ras_torchrl.checkpoint import load_stage
 from ras_torchrl.evaluate import evaluate_claims
@@ -76,7 +76,7 @@ def main() -> None:
         cfg = compose("config", overrides=[f"env={args.problem}", *args.overrides])
     e = cfg.eval
     n_in, n_out, steps = args.inside or e.n_inside, args.outside or e.n_outside, args.steps or e.steps
-    p = get_problem(cfg.env.name, **OmegaConf.to_container(cfg.env.overrides))
+    p = problem_from_config(cfg.env.name, cfg.env.get("problem"), OmegaConf.to_container(cfg.env.overrides))
     h, v, ra, hg_threshold = networks(p, cfg, args.run_dir)
     gradient = GradientSettings(**e.gradient)
     best_response = BestResponseSettings(

@@ -24,7 +24,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import torch  # noqa: E402
 from omegaconf import OmegaConf  # noqa: E402
 
-from envs import Problem, get_problem  # noqa: E402
+from envs import Problem, problem_from_config  # noqa: E402
 
 from .figures import draw_regions  # noqa: E402
 from .rollout import first_step  # noqa: E402
@@ -260,7 +260,9 @@ def main() -> None:
     parser.add_argument("run_dir", type=Path)
     args = parser.parse_args()
     cfg = OmegaConf.load(args.run_dir / "config.yaml")
-    problem = get_problem(cfg.env.name, **OmegaConf.to_container(cfg.env.overrides))
+    problem = problem_from_config(
+        cfg.env.name, cfg.env.get("problem"), OmegaConf.to_container(cfg.env.overrides)
+    )
     metrics = json.loads((args.run_dir / "metrics.json").read_text())
     cx = args.run_dir / "counterexamples.pt"
     counterexamples = torch.load(cx, weights_only=True) if cx.is_file() else None
