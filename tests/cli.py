@@ -6,6 +6,17 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+#: small networks and batches for smoke runs through the CLI (on top of experiment=quick)
+TINY_NETS = [
+    "algo.network.actor_hidden=[16]",
+    "algo.network.critic_hidden=[32,32]",
+    "algo.collector.num_envs=32",
+    "algo.collector.frames_per_batch=256",
+    "algo.collector.init_random_frames=512",
+    "algo.stages.H.batch_size=128",
+    "algo.stages.V.batch_size=128",
+    "algo.stages.RA.batch_size=128",
+]
 
 
 def run_cli(args, cwd=ROOT, check=True, pythonpath=(), **kw):

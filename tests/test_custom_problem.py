@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from cli import run_cli
+from cli import TINY_NETS, run_cli
 from omegaconf import OmegaConf
 
 import envs
@@ -266,14 +266,7 @@ def test_cli_stage_all_on_the_3d_example_with_the_grid_reference(tmp_path):
             "stage=all",
             "experiment=quick",
             "logger=none",
-            "algo.network.actor_hidden=[16]",
-            "algo.network.critic_hidden=[32,32]",
-            "algo.collector.num_envs=32",
-            "algo.collector.frames_per_batch=256",
-            "algo.collector.init_random_frames=512",
-            "algo.stages.H.batch_size=128",
-            "algo.stages.V.batch_size=128",
-            "algo.stages.RA.batch_size=128",
+            *TINY_NETS,
             "algo.stages.H.updates=40",
             "algo.stages.V.updates=40",
             "algo.stages.RA.updates=40",

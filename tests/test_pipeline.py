@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from cli import TINY_NETS
 from cli import run_cli as run
 
 from envs import get_problem
@@ -25,14 +26,7 @@ TINY = [  # experiment=quick, smaller still
     "env=double_integrator",
     "logger=none",
     "threads=1",
-    "algo.network.actor_hidden=[16]",
-    "algo.network.critic_hidden=[32,32]",
-    "algo.collector.num_envs=32",
-    "algo.collector.frames_per_batch=256",
-    "algo.collector.init_random_frames=512",
-    "algo.stages.H.batch_size=128",
-    "algo.stages.V.batch_size=128",
-    "algo.stages.RA.batch_size=128",
+    *TINY_NETS,
     "algo.stages.H.updates=60",
     "algo.stages.V.updates=60",
     "algo.stages.RA.updates=60",
