@@ -17,7 +17,7 @@ defaults:
   - tuned: ${algo}_${env}
   - experiment: null
 
-# which stages to run (algo=ddpg): H | V | RA | all (H, V, RA, eval) | eval
+# which stages to run (algo=ddpg): H | V | RA | all (H, V, RA, eval, export) | eval | export
 stage: all
 seed: 0
 device: cpu  # or cuda
@@ -68,6 +68,12 @@ eval:
   # 2-D and 3-D problems: compare with the tabular sets (IoU) on the grid of eval.grid
   # (= algo/tabular.yaml; 3-D problems use eval.grid.three_d)
   grid_reference: true
+
+# stage=export (the last step of stage=all): pi_RAS and the stage values in <run dir>/export/
+export:
+  formats: [onnx, torch_export]  # onnx: .onnx (ONNX Runtime and other engines); torch_export: .pt2
+  check_states: 10000  # states (half inside T) where every file is compared with the Python policy
+  tolerance: 1.0e-5    # largest |difference| accepted; beyond it the export fails (figures in export.json)
 
 hydra:
   run:

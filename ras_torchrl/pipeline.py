@@ -1,7 +1,7 @@
 """The two-stage pipeline composed by Hydra: ``stage=H|V|RA|all|eval`` in one run directory.
 
 ``all`` runs H, then V (whose target is ``H_g`` of the best stage-H checkpoint), then the RA
-baseline, then the evaluation of Claims 2 and 3.
+baseline, then the evaluation of Claims 2 and 3, then the export of ``pi_RAS`` (``export/``).
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ from .adversaries import BestResponseSettings, GradientSettings, check_adversari
 from .checkpoint import CheckpointError, load_stage, resolve_stage_checkpoint, write_json
 from .data import prioritized_replay_available
 from .evaluate import SetEvaluator, evaluate_claims
+from .export import check_formats, export_policy
 from .figures import learned_sets_figure
 from .logger import WANDB_MODES, make_logger
 from .loss import LOSS_FUNCTIONS
@@ -32,9 +33,16 @@ from .trainer import StageTrainer
 
 log = logging.getLogger(__name__)
 
-PLANS = {"H": ["H"], "V": ["V"], "RA": ["RA"], "all": ["H", "V", "RA", "eval"], "eval": ["eval"]}
+PLANS = {
+    "H": ["H"],
+    "V": ["V"],
+    "RA": ["RA"],
+    "all": ["H", "V", "RA", "eval", "export"],
+    "eval": ["eval"],
+    "export": ["export"],
+}
 #: the finished stages a step of a plan needs (from this run, an earlier step, or *_checkpoint=)
-NEEDS = {"V": ("H",), "eval": ("H", "V")}
+NEEDS = {"V": ("H",), "eval": ("H", "V"), "export": ("H", "V")}
 
 
 def validate(cfg: DictConfig) -> None:
@@ -83,6 +91,9 @@ def validate(cfg: DictConfig) -> None:
         if not 1 <= s.batch_size <= algo.replay_buffer.size:
             raise ValueError(f"algo.stages.{stage}.batch_size must be in [1, replay_buffer.size]")
     validate_eval(cfg.eval)
+    check_formats(cfg.export.formats)
+    if cfg.export.check_states < 2 or not cfg.export.tolerance > 0:
+        raise ValueError("export.check_states must be >= 2 and export.tolerance > 0")
     if cfg.logger.name == "wandb" and cfg.logger.mode not in WANDB_MODES:
         raise ValueError(f"logger.mode must be one of {WANDB_MODES}, got {cfg.logger.mode!r}")
     if str(cfg.device).startswith("cuda") and not torch.cuda.is_available():
@@ -269,6 +280,26 @@ class Pipeline:
         write_report(self.run_dir, self.problem, self.cfg, self.metrics, counterexamples)
         log.info("eval: report written to %s", self.run_dir / "report.md")
 
+    def export(self) -> None:
+        """``export/``: ``pi_RAS`` and the H / V values as ONNX and ``torch.export`` files, each checked
+        against the Python policy (:func:`ras_torchrl.export.export_policy`)."""
+        for stage in NEEDS["export"]:  # before any work
+            self._load(stage, "stage export", only_check=True)
+        h_nets, h_ckpt = self._load("H", "stage export")
+        v_nets, v_ckpt = self._load("V", "stage export")
+        e = self.cfg.export
+        start = time.perf_counter()
+        export_policy(
+            SwitchingPolicy(self.problem, h_nets, v_nets, v_ckpt["hg_threshold"]),
+            self.run_dir / "export",
+            tuple(e.formats),
+            e.check_states,
+            e.tolerance,
+            self.cfg.seed,
+            sources={"H": h_ckpt["path"], "V": v_ckpt["path"]},
+        )
+        log.info("export: written in %.1f s", time.perf_counter() - start)
+
     def grid_ras_set(self):
         """Membership of the grid's RAS set (``V > 0``) at any state on 2-D problems, else ``None``."""
         ref = self.reference()
@@ -337,6 +368,8 @@ class Pipeline:
         for stage in plan:
             if stage == "eval":
                 self.evaluate()
+            elif stage == "export":
+                self.export()
             else:
                 self.train_stage(stage, logger)
         return self.metrics

@@ -41,8 +41,7 @@ class SwitchingPolicy(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         # the switch is discrete: gradients (e.g. of a falsifier) flow through the actors only
-        with torch.no_grad():
-            use_h = (self.hg(x) > 0).unsqueeze(-1)
+        use_h = (self.hg(x.detach()) > 0).unsqueeze(-1)
         return torch.where(use_h, self.h_nets.control_policy(x), self.v_nets.control_policy(x))
 
 

@@ -89,6 +89,10 @@ def test_stage_all_writes_checkpoints_metrics_and_grid_values(tmp_path):
     assert found["ras"]["strongest"]["disturbances"].shape[1:] == (50, 1)
     report = (tmp_path / "report.md").read_text()
     assert "| strongest |" in report and "logger=none" in report  # no CSV logs: no learning curves
+    # the exported controller: both formats of pi_RAS and of the values, checked at export
+    info = json.loads((tmp_path / "export" / "export.json").read_text())
+    assert set(info["files"]) == {f"{n}_{f}" for n in ("pi_ras", "values") for f in ("onnx", "torch_export")}
+    assert all(err <= 1e-5 for outs in info["parity"].values() for err in outs.values())
     # the switching policy, rebuilt from the run directory, acts on the env's TensorDicts
     problem = get_problem("double_integrator")
     pi = SwitchingPolicy.from_run_dir(problem, tmp_path)
@@ -288,6 +292,8 @@ def compose(overrides):
         ("algo.critic_loss.loss_function=huber", "unknown algo.critic_loss.loss_function 'huber'"),
         ("algo.stages.V.gamma_start=1.0", "algo.stages.V.gamma_start must be in (0, 1)"),
         ("algo.optim.lr_end_factor=0", "algo.optim.lr_end_factor must be > 0"),
+        ("export.formats=[onnx,tflite]", "export.formats: unknown or empty"),
+        ("export.check_states=1", "export.check_states must be >= 2"),
     ],
 )
 def test_bad_configs_fail_with_clear_messages(override, message):
@@ -319,6 +325,9 @@ def test_stage_eval_checks_its_inputs_before_any_work(tmp_path):
     with pytest.raises(ValueError, match=re.escape("eval.best_response.updates must be >= 1")):
         pipeline.evaluate()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["checkpoints"]  # no logs, metrics or report
+    with pytest.raises(CheckpointError, match="stage export needs a trained stage V"):
+        pipeline.export()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["checkpoints"]
 
 
 def test_bad_config_on_the_command_line_exits_with_the_message(tmp_path):

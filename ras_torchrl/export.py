@@ -1,0 +1,218 @@
+"""``stage=export``: the switching policy ``pi_RAS`` as files a controller can run without this package.
+
+``<run_dir>/export/`` gets, for every format in ``export.formats`` (``onnx``: ``.onnx`` for ONNX
+Runtime and other ONNX engines; ``torch_export``: ``.pt2``, a ``torch.export`` program):
+
+- ``pi_ras``: ``state [B, n] -> action [B, m]``, the switch of eq. (switch) with both actors and
+  the stage-H value it needs inside (``pi_H`` where ``H_g > 0``, ``pi_V`` elsewhere);
+- ``values``: ``state -> (H, H_g, V)``, each ``[B]``, for monitoring (``H`` is the stage-H critic in
+  margin form: its sign is the kernel's, the paper's ``H`` is ``min(H, 0)``);
+- ``export.json``: names, shapes, action box, sources, and the parity of every file against the
+  Python policy, measured when it was written on states from both sides of the switch.
+
+The batch size ``B`` is dynamic. Everything is float32.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import importlib.util
+import logging
+import warnings
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from .checkpoint import atomic_write, write_json
+from .data import sample_where
+from .policy import SwitchingPolicy
+from .targets import transform_hg
+
+log = logging.getLogger(__name__)
+
+FORMATS = {"onnx": ".onnx", "torch_export": ".pt2"}
+#: what each exported graph returns, in order
+OUTPUTS = {"pi_ras": ("action",), "values": ("H", "H_g", "V")}
+INPUT = "state"
+
+
+class ExportError(RuntimeError):
+    """An export could not be written, or does not match the Python policy."""
+
+
+class MonitoredValues(nn.Module):
+    """``x -> (H(x), H_g(x), V(x))`` of a switching policy's stages (eq. Def_Hg for ``H_g``)."""
+
+    def __init__(self, policy: SwitchingPolicy):
+        super().__init__()
+        self.policy = policy
+        self.v_value = policy.v_nets.value()
+
+    def forward(self, x: torch.Tensor):
+        p = self.policy
+        h = p.h_value(x).squeeze(-1)
+        return h, transform_hg(h, p.problem.target_margin(x), p.hg_threshold), self.v_value(x).squeeze(-1)
+
+
+def check_formats(formats) -> None:
+    """Known format names, and the packages that write ONNX, before any work."""
+    unknown = [f for f in formats if f not in FORMATS]
+    if unknown or not formats:
+        raise ValueError(f"export.formats: unknown or empty {list(formats)}; valid: {', '.join(FORMATS)}")
+    if "onnx" in formats:
+        missing = [m for m in ("onnx", "onnxscript") if importlib.util.find_spec(m) is None]
+        if missing:
+            raise ValueError(
+                f"export.formats has onnx, which needs the packages {missing} "
+                "(pip install onnx onnxscript), or use export.formats=[torch_export]"
+            )
+
+
+def parity_states(policy: SwitchingPolicy, n: int, seed: int) -> torch.Tensor:
+    """``n`` states: half uniform over the sampling box (mostly ``pi_V``), half uniform inside T
+    (where the kernel is, so ``pi_H`` too)."""
+    problem = policy.problem
+    gen = torch.Generator().manual_seed(seed)
+    inside = sample_where(problem, lambda y: problem.target_margin(y) > 0, n // 2, gen, what="T")
+    return torch.cat((inside, problem.sample(n - len(inside), generator=gen)))
+
+
+def _export_program(module: nn.Module, example: torch.Tensor) -> torch.export.ExportedProgram:
+    batch = torch.export.Dim("batch", min=1)
+    # a copy: the ONNX translation below may leave the traced module's constants unusable
+    module = copy.deepcopy(module).eval()
+    return torch.export.export(module, (example,), dynamic_shapes={"x": {0: batch}})
+
+
+@contextlib.contextmanager
+def _quiet(names=("onnx_ir", "onnxscript", "torch.onnx")):
+    """The ONNX translator logs every pass at INFO, a warning per missing torchvision op, and torch's
+    own deprecation warnings when it copies the program."""
+    loggers = [logging.getLogger(n) for n in names]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.ERROR)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)
+            yield
+    finally:
+        for lg, level in zip(loggers, levels):
+            lg.setLevel(level)
+
+
+def _onnx_translations() -> dict:
+    """ONNX for the ops the problems' margins use that torch's translator lacks (``hypot``)."""
+    from onnxscript import opset18 as op
+
+    def hypot(a, b):
+        return op.Sqrt(op.Add(op.Mul(a, a), op.Mul(b, b)))
+
+    return {torch.ops.aten.hypot.default: hypot, torch.ops.prims.hypot.default: hypot}
+
+
+def _save_onnx(program: torch.export.ExportedProgram, example, outputs, path: Path) -> None:
+    try:
+        with _quiet():
+            onnx_program = torch.onnx.export(
+                program,
+                (example,),
+                dynamo=True,
+                input_names=[INPUT],
+                output_names=list(outputs),
+                custom_translation_table=_onnx_translations(),
+                verbose=False,
+            )
+    except Exception as exc:  # the translator raises its own error types
+        raise ExportError(
+            f"{path.name}: torch's ONNX translator failed ({type(exc).__name__}: {str(exc)[:300]}). "
+            "An op of the networks or of the problem's margins has no ONNX form; "
+            "export.formats=[torch_export] still writes the .pt2 program"
+        ) from exc
+    atomic_write(path, lambda f: f.write(onnx_program.model_proto.SerializeToString()))
+
+
+def _run_files(path: Path, fmt: str, x: torch.Tensor) -> list[np.ndarray]:
+    """The outputs of an exported file at ``x`` (ONNX through onnxruntime, when installed)."""
+    if fmt == "torch_export":
+        with torch.no_grad():
+            out = torch.export.load(str(path)).module()(x)
+        return [t.numpy() for t in (out if isinstance(out, tuple) else (out,))]
+    import onnxruntime
+
+    options = onnxruntime.SessionOptions()
+    options.intra_op_num_threads = 1
+    session = onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+    return session.run(None, {INPUT: x.numpy()})
+
+
+def export_policy(
+    policy: SwitchingPolicy,
+    out_dir: Path,
+    formats=("onnx", "torch_export"),
+    check_states: int = 10_000,
+    tolerance: float = 1e-5,
+    seed: int = 0,
+    sources: dict | None = None,
+) -> dict:
+    """Write ``pi_ras`` and ``values`` in every format to ``out_dir`` (each file atomically), check
+    each file against ``policy`` on :func:`parity_states`, write ``export.json`` and return it.
+
+    Raises :class:`ExportError` (after writing ``export.json``) when a file differs from the
+    Python policy by more than ``tolerance`` at any checked state."""
+    check_formats(formats)
+    policy = copy.deepcopy(policy).to("cpu").eval().requires_grad_(False)
+    problem, out_dir = policy.problem, Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    x = parity_states(policy, check_states, seed)
+    modules = {"pi_ras": policy, "values": MonitoredValues(policy)}
+    with torch.no_grad():
+        reference = {
+            name: [t.numpy() for t in (out if isinstance(out, tuple) else (out,))]
+            for name, out in ((name, m(x)) for name, m in modules.items())
+        }
+    hg = reference["values"][1]
+    info = {
+        "problem": problem.name,
+        "input": {"name": INPUT, "shape": ["batch", problem.state_dim], "dtype": "float32"},
+        "outputs": {name: list(outs) for name, outs in OUTPUTS.items()},
+        "action_low": problem.control_low.tolist(),
+        "action_high": problem.control_high.tolist(),
+        "hg_threshold": policy.hg_threshold,
+        "files": {},
+        "parity": {},
+        "parity_states": {"n": len(x), "pi_H_side": int((hg > 0).sum()), "pi_V_side": int((hg <= 0).sum())},
+        "tolerance": tolerance,
+        "torch": torch.__version__,
+        "sources": sources or {},
+    }
+    example = x[:16]
+    for name, module in modules.items():
+        program = _export_program(module, example)
+        for fmt in formats:
+            path = out_dir / f"{name}{FORMATS[fmt]}"
+            if fmt == "torch_export":
+                atomic_write(path, lambda f, p=program: torch.export.save(p, f))
+            else:
+                _save_onnx(program, example, OUTPUTS[name], path)
+            info["files"][f"{name}_{fmt}"] = path.name
+            if fmt == "onnx" and importlib.util.find_spec("onnxruntime") is None:
+                log.warning("onnxruntime is not installed: %s is not checked", path.name)
+                continue
+            got = _run_files(path, fmt, x)
+            info["parity"][f"{name}_{fmt}"] = {
+                out: float(np.abs(a - b).max()) for out, a, b in zip(OUTPUTS[name], got, reference[name])
+            }
+    write_json(out_dir / "export.json", info)
+    worst = {k: max(v.values()) for k, v in info["parity"].items()}
+    log.info("export: %s in %s, largest |difference| to Python: %s", list(info["files"]), out_dir, worst)
+    bad = {k: v for k, v in worst.items() if not v <= tolerance}
+    if bad:
+        raise ExportError(
+            f"exported files differ from the Python policy by more than {tolerance}: {bad} "
+            f"(details in {out_dir / 'export.json'})"
+        )
+    return info

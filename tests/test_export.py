@@ -1,0 +1,71 @@
+"""The exported controller (``stage=export``): ONNX and ``torch.export`` files against the Python
+``pi_RAS``, checked here independently of the export's own check."""
+
+import numpy as np
+import onnxruntime
+import pytest
+import torch
+
+from envs import get_problem
+from ras_torchrl.export import ExportError, export_policy, parity_states
+from ras_torchrl.networks import StageNetworks
+from ras_torchrl.policy import SwitchingPolicy
+
+NETS = {"critic": "value", "actor_hidden": [32, 32], "critic_hidden": [64, 64], "activation": "silu"}
+
+
+def random_policy(problem, seed=0):
+    """Untrained stages whose H is positive on part of T, so the switch takes both branches."""
+    torch.manual_seed(seed)
+    h, v = (StageNetworks(problem, NETS).eval().requires_grad_(False) for _ in range(2))
+    for nets in (h, v):
+        last = nets.critic.module.net[-1]
+        torch.nn.init.normal_(last.weight, std=0.5)
+    # H > 0 on about half of T (calibrated on states the checks do not use: no exact zeros there)
+    inside_t = parity_states(SwitchingPolicy(problem, h, v, 0.0), 2000, seed + 100)[:1000]
+    h.critic.module.net[-1].bias -= h.value()(inside_t).median()
+    return SwitchingPolicy(problem, h, v, 0.0)
+
+
+@pytest.mark.parametrize("problem_name", ["double_integrator", "harvester"])  # harvester: an angle
+def test_exported_policy_matches_python_on_both_sides_of_the_switch(tmp_path, problem_name):
+    problem = get_problem(problem_name)
+    policy = random_policy(problem)
+    info = export_policy(policy, tmp_path, check_states=2000)
+    assert info["parity_states"]["pi_H_side"] > 0 and info["parity_states"]["pi_V_side"] > 0
+
+    x = parity_states(policy, 10_000, seed=1)  # other states than the export's own check
+    hg = policy.hg(x)
+    assert (hg > 0).sum() > 100 and (hg <= 0).sum() > 100
+    with torch.no_grad():
+        action = policy(x).numpy()
+        values = [policy.h_value(x).squeeze(-1).numpy()]
+    session = onnxruntime.InferenceSession(str(tmp_path / "pi_ras.onnx"), providers=["CPUExecutionProvider"])
+    (onnx_action,) = session.run(None, {"state": x.numpy()})
+    assert onnx_action.shape == action.shape and np.abs(onnx_action - action).max() <= 1e-5
+    session = onnxruntime.InferenceSession(str(tmp_path / "values.onnx"), providers=["CPUExecutionProvider"])
+    h, h_g, v = session.run(None, {"state": x.numpy()})
+    assert np.abs(h - values[0]).max() <= 1e-5 and np.abs(h_g - hg.numpy()).max() <= 1e-5
+    assert np.abs(v - policy.v_nets.value()(x).squeeze(-1).numpy()).max() <= 1e-5
+
+    program = torch.export.load(str(tmp_path / "pi_ras.pt2")).module()
+    with torch.no_grad():
+        assert torch.equal(program(x), policy(x))
+        assert program(x[:1]).shape == (1, problem.control_dim)  # dynamic batch, one state too
+    (one,) = onnxruntime.InferenceSession(str(tmp_path / "pi_ras.onnx")).run(None, {"state": x[:1].numpy()})
+    assert one.shape == (1, problem.control_dim)
+
+
+def test_an_export_that_does_not_match_fails_after_writing_its_figures(tmp_path):
+    problem = get_problem("double_integrator")
+    with pytest.raises(ExportError, match="differ from the Python policy"):
+        export_policy(
+            random_policy(problem), tmp_path, formats=("torch_export",), check_states=100, tolerance=-1
+        )
+    assert (tmp_path / "export.json").is_file() and (tmp_path / "pi_ras.pt2").is_file()
+
+
+def test_unknown_format_is_refused_before_any_work(tmp_path):
+    with pytest.raises(ValueError, match="unknown or empty"):
+        export_policy(random_policy(get_problem("double_integrator")), tmp_path / "out", formats=("tflite",))
+    assert not (tmp_path / "out").exists()
