@@ -1,12 +1,11 @@
-"""Training and policy throughput of the max-min DDPG pipeline.
+"""Training throughput of the max-min DDPG pipeline.
 
     python benchmarks/training_throughput.py [--repeats 3] [--problems harvester ...]
 
 For each problem and critic (``value``, ``q``), at the problem's CPU-default sizes
 (``conf/algo/ddpg.yaml`` + ``conf/tuned/ddpg_<problem>.yaml``): gradient updates per second of
-the whole stage-H loop (collector, replay buffer, losses, optimizers, soft update), and the rate
-of the switching policy ``pi_RAS`` on one state at a time (the paper reports 1,366 Hz for the
-harvester and 963 Hz for the VTOL on an RTX A6000 workstation). Medians of ``--repeats`` runs.
+the whole stage-H loop (collector, replay buffer, losses, optimizers, soft update). Medians of
+``--repeats`` runs. The rate of ``pi_RAS`` itself: ``benchmarks/inference_rate.py``.
 
 ``--compile``: instead, the value-critic stage-H loop of ``--updates`` updates eager and with
 ``algo.compile=true`` (``torch.compile`` of the losses), end to end, compile time included:
@@ -26,8 +25,6 @@ import torch
 from omegaconf import OmegaConf
 
 from envs import PROBLEMS, get_problem
-from ras_torchrl.networks import StageNetworks
-from ras_torchrl.policy import SwitchingPolicy
 from ras_torchrl.trainer import StageTrainer
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
@@ -75,21 +72,6 @@ def compile_timing(problem: str, updates: int, compile_: bool) -> tuple[float, f
         return first, (len(stamps) - 1) / (stamps[-1] - stamps[0]), time.perf_counter() - start
 
 
-def policy_rate(problem: str, steps: int = 2000) -> float:
-    p = get_problem(problem)
-    cfg = algo_config(problem, "value", 1)
-    nets = {k: StageNetworks(p, {"critic": "value", **cfg.network}).eval() for k in ("H", "V")}
-    pi = SwitchingPolicy(p, nets["H"], nets["V"], 0.0)
-    x = p.sample(1)
-    with torch.no_grad():
-        for _ in range(50):
-            pi(x)
-        start = time.perf_counter()
-        for _ in range(steps):
-            pi(x)
-    return steps / (time.perf_counter() - start)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
@@ -112,14 +94,13 @@ def main() -> None:
             print(f"{name:<18} compiling pays off after {even:,.0f} updates", flush=True)
         return
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, median of {args.repeats} runs")
-    print(f"{'problem':<18} {'value: upd/s':>13} {'q: upd/s':>10} {'pi_RAS Hz':>10}")
+    print(f"{'problem':<18} {'value: upd/s':>13} {'q: upd/s':>10}")
     for name in args.problems:
         rates = [
             statistics.median(loop_rate(name, c, args.updates) for _ in range(args.repeats))
             for c in ("value", "q")
         ]
-        hz = statistics.median(policy_rate(name) for _ in range(args.repeats))
-        print(f"{name:<18} {rates[0]:>13.1f} {rates[1]:>10.1f} {hz:>10,.0f}", flush=True)
+        print(f"{name:<18} {rates[0]:>13.1f} {rates[1]:>10.1f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -39,7 +39,9 @@ def resolve_slice(cfg: DictConfig, problem: envs.Problem) -> None:
 
 
 @hydra.main(config_path=str(CONFIG_DIR), config_name="config", version_base="1.3")
-def main(cfg: DictConfig) -> dict:
+def main(cfg: DictConfig) -> float | None:
+    """Run one configuration; returns its objective for Hydra's sweepers (``pipeline.objective``:
+    the stage's best set-quality score; ``None`` for ``algo=tabular`` and ``stage=export``)."""
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     if cfg.get("threads"):
         torch.set_num_threads(int(cfg.threads))
@@ -52,15 +54,16 @@ def main(cfg: DictConfig) -> dict:
     if cfg.algo.name == "tabular":
         from ras_torchrl.tabular.run import run
 
-        metrics = run(problem, cfg.algo, run_dir, cfg.env.get("slice"))
+        run(problem, cfg.algo, run_dir, cfg.env.get("slice"))
+        result = None
     elif cfg.algo.name == "ddpg":
-        from ras_torchrl.pipeline import Pipeline
+        from ras_torchrl.pipeline import Pipeline, objective
 
-        metrics = Pipeline(cfg, problem, run_dir).run()
+        result = objective(cfg.stage, Pipeline(cfg, problem, run_dir).run())
     else:
         raise ValueError(f"unknown algo {cfg.algo.name!r}; valid: ddpg, tabular")
     log.info("run directory: %s", run_dir)
-    return metrics
+    return result
 
 
 if __name__ == "__main__":

@@ -43,6 +43,15 @@ PLANS = {
 }
 #: the finished stages a step of a plan needs (from this run, an earlier step, or *_checkpoint=)
 NEEDS = {"V": ("H",), "eval": ("H", "V"), "export": ("H", "V")}
+#: the metric a run returns to Hydra per stage, the objective of sweepers (hydra/sweeper=ras_optuna)
+OBJECTIVES = {"H": "score_H", "V": "score_V", "RA": "score_RA", "all": "score_V", "eval": "ras_accuracy"}
+
+
+def objective(stage: str, metrics: dict) -> float | None:
+    """What a run returns: the best set-quality score of the stage it trains (``all``: stage V's,
+    the RAS set), the Claim 2 accuracy for ``eval``, ``None`` for ``export``; higher is better."""
+    value = metrics.get(OBJECTIVES.get(stage, ""))
+    return None if value is None else float(value)
 
 
 def validate(cfg: DictConfig) -> None:
@@ -217,6 +226,7 @@ class Pipeline:
         self.save_metrics(
             {
                 **{k: v for k, v in best.items() if k != "score"},
+                f"score_{stage}": best.get("score"),
                 f"train_seconds_{stage}": trainer.train_seconds,
                 f"updates_{stage}": trainer.updates,
                 f"frames_{stage}": trainer.frames,

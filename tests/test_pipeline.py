@@ -209,7 +209,7 @@ def test_resume_after_sigkill_loses_no_progress(tmp_path):
     assert "already trained" in again.stdout + again.stderr
 
 
-@pytest.mark.parametrize("launcher", ["basic", "joblib"])
+@pytest.mark.parametrize("launcher", ["basic", "joblib", "local"])  # local: submitit's processes
 def test_multirun_sweep_gives_one_run_dir_per_seed(tmp_path, launcher):
     run(
         [
@@ -225,6 +225,27 @@ def test_multirun_sweep_gives_one_run_dir_per_seed(tmp_path, launcher):
     metrics = sorted(tmp_path.glob("*/metrics.json"))
     assert len(metrics) == 2
     assert all(json.loads(m.read_text())["updates_H"] == 10 for m in metrics)
+
+
+def test_optuna_search_maximises_the_score_that_runs_return(tmp_path):
+    run(
+        [
+            "-m",
+            *TINY,
+            "stage=H",
+            "algo.stages.H.updates=20",
+            "hydra/sweeper=ras_optuna",
+            "hydra.sweeper.n_trials=2",
+            f"hydra.sweep.dir={tmp_path}",
+        ]
+    )
+    scores = [json.loads((tmp_path / str(i) / "metrics.json").read_text())["score_H"] for i in (0, 1)]
+    trials = [(tmp_path / str(i) / ".hydra" / "overrides.yaml").read_text() for i in (0, 1)]
+    assert all("algo.optim.critic_lr=" in t for t in trials) and trials[0] != trials[1]
+    from omegaconf import OmegaConf
+
+    result = OmegaConf.load(tmp_path / "optimization_results.yaml")
+    assert result.best_value == pytest.approx(max(scores))
 
 
 def test_csv_logger_records_the_config_as_hyperparameters(tmp_path):
