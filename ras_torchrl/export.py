@@ -192,7 +192,7 @@ def export_policy(
     example = x[:16]
     for name, module in modules.items():
         program = _export_program(module, example)
-        for fmt in formats:
+        for fmt in sorted(formats, key=lambda f: f != "torch_export"):  # .pt2 before the ONNX translation
             path = out_dir / f"{name}{FORMATS[fmt]}"
             if fmt == "torch_export":
                 atomic_write(path, lambda f, p=program: torch.export.save(p, f))
