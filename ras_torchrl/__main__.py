@@ -38,6 +38,14 @@ def resolve_slice(cfg: DictConfig, problem: envs.Problem) -> None:
         raise ValueError(f"env.slice.point needs {n} numbers (one per state), got {len(plane.point)}")
 
 
+def config_name(cfg: DictConfig, run_dir: Path) -> str:
+    """``config.yaml``, except for ``stage=eval`` / ``export`` in a run directory that has one (the
+    training config is kept): ``config_<stage>.yaml``."""
+    if cfg.get("stage") in ("eval", "export") and (run_dir / "config.yaml").is_file():
+        return f"config_{cfg.stage}.yaml"
+    return "config.yaml"
+
+
 @hydra.main(config_path=str(CONFIG_DIR), config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> float | None:
     """Run one configuration; returns its objective for Hydra's sweepers (``pipeline.objective``:
@@ -50,7 +58,7 @@ def main(cfg: DictConfig) -> float | None:
         cfg.env.name, cfg.env.get("problem"), OmegaConf.to_container(cfg.env.overrides, resolve=True)
     )
     resolve_slice(cfg, problem)
-    OmegaConf.save(cfg, run_dir / "config.yaml", resolve=True)
+    OmegaConf.save(cfg, run_dir / config_name(cfg, run_dir), resolve=True)
     if cfg.algo.name == "tabular":
         from ras_torchrl.tabular.run import run
 

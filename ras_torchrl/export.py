@@ -206,6 +206,12 @@ def export_policy(
             info["parity"][f"{name}_{fmt}"] = {
                 out: float(np.abs(a - b).max()) for out, a, b in zip(OUTPUTS[name], got, reference[name])
             }
+    for name in modules:  # files of an earlier export in other formats would not match this one
+        for fmt in set(FORMATS) - set(formats):
+            stale = out_dir / f"{name}{FORMATS[fmt]}"
+            if stale.is_file():
+                log.info("export: removing %s of an earlier export", stale.name)
+                stale.unlink()
     write_json(out_dir / "export.json", info)
     worst = {k: max(v.values()) for k, v in info["parity"].items()}
     log.info("export: %s in %s, largest |difference| to Python: %s", list(info["files"]), out_dir, worst)

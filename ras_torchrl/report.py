@@ -259,7 +259,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description="Rebuild report.md of a run directory from its files.")
     parser.add_argument("run_dir", type=Path)
     args = parser.parse_args()
-    cfg = OmegaConf.load(args.run_dir / "config.yaml")
+    # the evaluation's own config where it ran after training (ras_torchrl.__main__.config_name)
+    name = "config_eval.yaml" if (args.run_dir / "config_eval.yaml").is_file() else "config.yaml"
+    cfg = OmegaConf.load(args.run_dir / name)
     problem = problem_from_config(
         cfg.env.name, cfg.env.get("problem"), OmegaConf.to_container(cfg.env.overrides)
     )

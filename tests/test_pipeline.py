@@ -93,6 +93,16 @@ def test_stage_all_writes_checkpoints_metrics_and_grid_values(tmp_path):
     info = json.loads((tmp_path / "export" / "export.json").read_text())
     assert set(info["files"]) == {f"{n}_{f}" for n in ("pi_ras", "values") for f in ("onnx", "torch_export")}
     assert all(err <= 1e-5 for outs in info["parity"].values() for err in outs.values())
+    # stage=export again in the run directory: one format, and the training config is kept
+    run([*TINY, "stage=export", "export.formats=[torch_export]", f"hydra.run.dir={tmp_path}"])
+    info = json.loads((tmp_path / "export" / "export.json").read_text())
+    assert set(info["files"]) == {"pi_ras_torch_export", "values_torch_export"}
+    files = sorted(p.name for p in (tmp_path / "export").iterdir())
+    assert files == ["export.json", "pi_ras.pt2", "values.pt2"]  # the earlier .onnx files are gone
+    from omegaconf import OmegaConf
+
+    assert OmegaConf.load(tmp_path / "config.yaml").stage == "all"
+    assert OmegaConf.load(tmp_path / "config_export.yaml").stage == "export"
     # the switching policy, rebuilt from the run directory, acts on the env's TensorDicts
     problem = get_problem("double_integrator")
     pi = SwitchingPolicy.from_run_dir(problem, tmp_path)
