@@ -154,7 +154,7 @@ def export_policy(
     out_dir: Path,
     formats=("onnx", "torch_export"),
     check_states: int = 10_000,
-    tolerance: float = 1e-5,
+    tolerance: float = 1e-4,
     seed: int = 0,
     sources: dict | None = None,
 ) -> dict:
@@ -162,7 +162,9 @@ def export_policy(
     each file against ``policy`` on :func:`parity_states`, write ``export.json`` and return it.
 
     Raises :class:`ExportError` (after writing ``export.json``) when a file differs from the
-    Python policy by more than ``tolerance`` at any checked state."""
+    Python policy by more than ``tolerance`` at any checked state. ``export.json`` also records the
+    float32 noise floor, ``python_batch_noise``: how far the Python policy one state at a time is
+    from itself on the whole batch (on the trained harvester 1.2e-5: float32 sums in another order)."""
     check_formats(formats)
     policy = copy.deepcopy(policy).to("cpu").eval().requires_grad_(False)
     problem, out_dir = policy.problem, Path(out_dir)
@@ -174,6 +176,9 @@ def export_policy(
             name: [t.numpy() for t in (out if isinstance(out, tuple) else (out,))]
             for name, out in ((name, m(x)) for name, m in modules.items())
         }
+        # float32 noise floor: the Python policy one state at a time against the whole batch
+        single = torch.cat([policy(x[i : i + 1]) for i in range(min(len(x), 500))]).numpy()
+        python_noise = float(np.abs(single - reference["pi_ras"][0][: len(single)]).max())
     hg = reference["values"][1]
     info = {
         "problem": problem.name,
@@ -186,6 +191,7 @@ def export_policy(
         "parity": {},
         "parity_states": {"n": len(x), "pi_H_side": int((hg > 0).sum()), "pi_V_side": int((hg <= 0).sum())},
         "tolerance": tolerance,
+        "python_batch_noise": python_noise,
         "torch": torch.__version__,
         "sources": sources or {},
     }
@@ -214,7 +220,14 @@ def export_policy(
                 stale.unlink()
     write_json(out_dir / "export.json", info)
     worst = {k: max(v.values()) for k, v in info["parity"].items()}
-    log.info("export: %s in %s, largest |difference| to Python: %s", list(info["files"]), out_dir, worst)
+    log.info(
+        "export: %s in %s, largest |difference| to Python: %s (Python itself, batch 1 vs %d: %.1e)",
+        list(info["files"]),
+        out_dir,
+        worst,
+        len(x),
+        python_noise,
+    )
     bad = {k: v for k, v in worst.items() if not v <= tolerance}
     if bad:
         raise ExportError(
