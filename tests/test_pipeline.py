@@ -258,6 +258,21 @@ def test_optuna_search_maximises_the_score_that_runs_return(tmp_path):
     assert result.best_value == pytest.approx(max(scores))
 
 
+def test_a_run_returns_its_stage_score_to_sweepers():
+    from ras_torchrl.pipeline import objective
+
+    metrics = {"score_H": 0.5, "score_V": 0.25, "score_RA": 0.125, "ras_accuracy": 0.9}
+    assert [objective(s, metrics) for s in ("H", "V", "RA", "all", "eval", "export")] == [
+        0.5,
+        0.25,
+        0.125,
+        0.25,  # stage=all: the RAS set's
+        0.9,
+        None,
+    ]
+    assert objective("V", {}) is None  # a stage that did not train returns nothing, not 0
+
+
 def test_csv_logger_records_the_config_as_hyperparameters(tmp_path):
     from omegaconf import OmegaConf
 
