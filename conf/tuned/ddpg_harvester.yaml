@@ -1,10 +1,11 @@
 # @package _global_
-# Harvester, CPU default: stage=all on 2 cores in the time the README reports. Stage V uses
-# gamma 0.97: reaches of 50+ steps keep a value gamma^t g above the critic's noise (0.95: the
-# learned RAS set misses them; 0.99: the critic overestimates and pi_V fails). The RA baseline
-# keeps 0.95: at 0.97 its policy stopped reaching T (best checkpoint at 1,000 updates).
+# Harvester, CPU default: stage=all on 2 cores in the time the README reports. Every stage uses the
+# paper's gamma 0.95. Stage V at 0.97 (the previous default: reaches of 50+ steps keep a value
+# gamma^t g above the critic's noise) collapsed after 2k updates in this release's run and its
+# pi_RAS failed 47 % of its starts under the gradient adversary; at 0.95 on the same H it kept
+# improving, and pi_RAS held 0.979 against every adversary (README, harvester results).
 algo:
   stages:
     H: {updates: 8000, tau: 0.01}
-    V: {updates: 10000, tau: 0.02, gamma: 0.97}
+    V: {updates: 10000, tau: 0.02}
     RA: {updates: 10000, tau: 0.02}
