@@ -239,10 +239,12 @@ class Pipeline:
         validate_eval(self.cfg.eval)
         for stage in NEEDS["eval"]:  # before any work
             self._load(stage, "stage eval", only_check=True)
-        h_nets, _ = self._load("H", "stage eval")
+        h_nets, h_ckpt = self._load("H", "stage eval")
         v_nets, v_ckpt = self._load("V", "stage eval")
+        sources = {"H": h_ckpt["path"], "V": v_ckpt["path"]}
         try:
-            ra_nets, _ = self._load("RA", "stage eval")
+            ra_nets, ra_ckpt = self._load("RA", "stage eval")
+            sources["RA"] = ra_ckpt["path"]
         except CheckpointError as exc:
             log.warning("no RA baseline, Claim 3 figures skipped: %s", exc)
             ra_nets = None
@@ -285,7 +287,7 @@ class Pipeline:
             start = time.perf_counter()
             self.write_figure(h_nets, v_nets, ra_nets, v_ckpt["hg_threshold"])
             log.info("eval: sets.png written in %.1f s", time.perf_counter() - start)
-        self.save_metrics(claims)
+        self.save_metrics({**claims, "eval_sources": sources})  # the checkpoints evaluated
         log.info("claims: %s", claims)
         write_report(self.run_dir, self.problem, self.cfg, self.metrics, counterexamples)
         log.info("eval: report written to %s", self.run_dir / "report.md")

@@ -86,10 +86,11 @@ def read_scalars(path: Path) -> tuple[list[float], list[float]]:
     return steps, values
 
 
-def curves_figure(run_dir: Path, path: Path) -> bool:
-    """Each stage's evaluation score against its updates (``logs/*/scalars/<stage>/eval/score.csv``);
-    ``False`` if the run has no CSV logs."""
-    files = sorted(Path(run_dir).glob("logs/*/scalars/*/eval/score.csv"))
+def curves_figure(run_dirs, path: Path) -> bool:
+    """Each stage's evaluation score against its updates (``logs/*/scalars/<stage>/eval/score.csv``
+    of every run directory in ``run_dirs``); ``False`` if none has CSV logs."""
+    dirs = list(dict.fromkeys(Path(d).resolve() for d in run_dirs))
+    files = [f for d in dirs for f in sorted(d.glob("logs/*/scalars/*/eval/score.csv"))]
     if not files:
         return False
     fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
@@ -153,8 +154,11 @@ def counterexamples_figure(problem: Problem, counterexamples: dict, point, dims,
 
 # ----------------------------------------------------------------- the report
 def write_report(run_dir, problem: Problem, cfg, metrics: dict, counterexamples: dict | None = None) -> Path:
-    """Write ``report.md`` (and ``curves.png``, ``counterexamples.png``) into ``run_dir``."""
+    """Write ``report.md`` (and ``curves.png``, ``counterexamples.png``) into ``run_dir``; the learning
+    curves also come from the run directories of the evaluated checkpoints (``metrics["eval_sources"]``,
+    for an evaluation of stages trained elsewhere)."""
     run_dir = Path(run_dir)
+    log_dirs = [run_dir, *(Path(p).parents[1] for p in metrics.get("eval_sources", {}).values())]
     point, dims = list(cfg.env.slice.point), tuple(cfg.env.slice.dims)
     out = [f"# {problem.name}: run report", ""]
     out += [
@@ -207,7 +211,7 @@ def write_report(run_dir, problem: Problem, cfg, metrics: dict, counterexamples:
             "",
         ]
     out += ["### Learning curves", ""]
-    if curves_figure(run_dir, run_dir / "curves.png"):
+    if curves_figure(log_dirs, run_dir / "curves.png"):
         out += ["![learning curves](curves.png)", ""]
     else:
         out += [f"No CSV logs under `logs/` (this run used logger={cfg.logger.name}).", ""]

@@ -70,6 +70,9 @@ def test_stage_all_writes_checkpoints_metrics_and_grid_values(tmp_path):
         assert key in metrics, key
         assert metrics[key] is None or 0 <= metrics[key] <= (1 if "seconds" not in key else 1e4)
     assert metrics["updates_H"] == metrics["updates_V"] == 60
+    assert {s: Path(p).name for s, p in metrics["eval_sources"].items()} == {
+        s: f"{s}_best.pt" for s in ("H", "V", "RA")
+    }  # the checkpoints the evaluation used
     for stage in ("H", "V", "RA"):
         for which in ("last", "best"):
             ckpt = load_checkpoint(
