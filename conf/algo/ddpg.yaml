@@ -29,8 +29,8 @@ target_smoothing:
 # discount schedule: a stage with stages.<S>.gamma_start anneals 1 - gamma geometrically from
 # 1 - gamma_start to 1 - gamma over this fraction of its updates
 gamma_anneal_fraction: 0.5
-# torch.compile the loss computations of every update (compile time ~1-4 min per stage on a CPU;
-# benchmarks/training_throughput.py --compile measures whether it pays off end to end)
+# torch.compile the loss computations of every update. Off: on a CPU the compiled updates were
+# slower than eager ones (13.6-13.9 against 16.2-16.4 upd/s, benchmarks/training_throughput.py --compile)
 compile: false
 optim:
   critic_lr: 1.0e-3
