@@ -1,6 +1,7 @@
 # @package _global_
-# The VTOL with a longer stage V (60k updates, about twice the CPU default's time): the score kept
-# rising to 30k on the default, so this preset is the budget the README's curve points to.
+# The VTOL with a longer stage V (60k updates, three times the CPU default's): the stage-V score
+# rose to a plateau of about 0.32 by 35k and held it to 60k; evaluated, accuracy 0.949 and pi_RAS
+# success 0.971 (0.950 under the strongest adversary) against the default's 0.894 / 0.919 (README).
 #   python -m ras_torchrl experiment=vtol_long
 defaults:
   - override /env: vtol
