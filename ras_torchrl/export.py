@@ -135,12 +135,16 @@ def _save_onnx(program: torch.export.ExportedProgram, example, outputs, path: Pa
     atomic_write(path, lambda f: f.write(onnx_program.model_proto.SerializeToString()))
 
 
+def _arrays(out) -> list[np.ndarray]:
+    """A graph's output (one tensor or a tuple) as a list of arrays."""
+    return [t.numpy() for t in (out if isinstance(out, tuple) else (out,))]
+
+
 def _run_files(path: Path, fmt: str, x: torch.Tensor) -> list[np.ndarray]:
     """The outputs of an exported file at ``x`` (ONNX through onnxruntime, when installed)."""
     if fmt == "torch_export":
         with torch.no_grad():
-            out = torch.export.load(str(path)).module()(x)
-        return [t.numpy() for t in (out if isinstance(out, tuple) else (out,))]
+            return _arrays(torch.export.load(str(path)).module()(x))
     import onnxruntime
 
     options = onnxruntime.SessionOptions()
@@ -172,10 +176,7 @@ def export_policy(
     x = parity_states(policy, check_states, seed)
     modules = {"pi_ras": policy, "values": MonitoredValues(policy)}
     with torch.no_grad():
-        reference = {
-            name: [t.numpy() for t in (out if isinstance(out, tuple) else (out,))]
-            for name, out in ((name, m(x)) for name, m in modules.items())
-        }
+        reference = {name: _arrays(module(x)) for name, module in modules.items()}
         # float32 noise floor: the Python policy one state at a time against the whole batch
         single = torch.cat([policy(x[i : i + 1]) for i in range(min(len(x), 500))]).numpy()
         python_noise = float(np.abs(single - reference["pi_ras"][0][: len(single)]).max())

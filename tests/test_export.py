@@ -39,13 +39,13 @@ def test_exported_policy_matches_python_on_both_sides_of_the_switch(tmp_path, pr
     assert (hg > 0).sum() > 100 and (hg <= 0).sum() > 100
     with torch.no_grad():
         action = policy(x).numpy()
-        values = [policy.h_value(x).squeeze(-1).numpy()]
+        h_ref = policy.h_value(x).squeeze(-1).numpy()
     session = onnxruntime.InferenceSession(str(tmp_path / "pi_ras.onnx"), providers=["CPUExecutionProvider"])
     (onnx_action,) = session.run(None, {"state": x.numpy()})
     assert onnx_action.shape == action.shape and np.abs(onnx_action - action).max() <= 1e-5
     session = onnxruntime.InferenceSession(str(tmp_path / "values.onnx"), providers=["CPUExecutionProvider"])
     h, h_g, v = session.run(None, {"state": x.numpy()})
-    assert np.abs(h - values[0]).max() <= 1e-5 and np.abs(h_g - hg.numpy()).max() <= 1e-5
+    assert np.abs(h - h_ref).max() <= 1e-5 and np.abs(h_g - hg.numpy()).max() <= 1e-5
     assert np.abs(v - policy.v_nets.value()(x).squeeze(-1).numpy()).max() <= 1e-5
 
     program = torch.export.load(str(tmp_path / "pi_ras.pt2")).module()
