@@ -74,8 +74,8 @@ export:
   formats: [onnx, torch_export]  # onnx: .onnx (ONNX Runtime and other engines); torch_export: .pt2
   check_states: 10000  # states (half inside T) where every file is compared with the Python policy
   # largest |difference| accepted; beyond it the export fails (figures in export.json). Export bugs
-  # give 1e-2 or more; float32 rounding alone about 1e-5 (the Python policy differs from itself
-  # by 1.2e-5 between batch sizes on the trained harvester), so 1e-4 flags only the former
+  # give 1e-2 or more; float32 rounding alone up to about 2e-5 (the Python policy differs from
+  # itself by up to 1e-5 between batch sizes on the trained VTOL), so 1e-4 flags only the former
   tolerance: 1.0e-4
 
 hydra:

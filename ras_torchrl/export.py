@@ -37,6 +37,8 @@ FORMATS = {"onnx": ".onnx", "torch_export": ".pt2"}
 #: what each exported graph returns, in order
 OUTPUTS = {"pi_ras": ("action",), "values": ("H", "H_g", "V")}
 INPUT = "state"
+#: states (spread over the parity states) where the Python policy is run one at a time for the noise floor
+NOISE_STATES = 1000
 
 
 class ExportError(RuntimeError):
@@ -78,6 +80,18 @@ def parity_states(policy: SwitchingPolicy, n: int, seed: int) -> torch.Tensor:
     gen = torch.Generator().manual_seed(seed)
     inside = sample_where(problem, lambda y: problem.target_margin(y) > 0, n // 2, gen, what="T")
     return torch.cat((inside, problem.sample(n - len(inside), generator=gen)))
+
+
+def python_batch_noise(
+    policy: SwitchingPolicy, x: torch.Tensor, batched: np.ndarray
+) -> tuple[float, np.ndarray]:
+    """The float32 noise floor: the largest difference between ``policy`` run one state at a time
+    and its ``batched`` actions at ``x``, on :data:`NOISE_STATES` states spread evenly over ``x`` (so
+    over both halves of :func:`parity_states`: pi_H's side inside T and pi_V's in the box); returns
+    it and the states' indices."""
+    idx = np.unique(np.linspace(0, len(x) - 1, min(len(x), NOISE_STATES)).astype(int))
+    single = torch.cat([policy(x[i : i + 1]) for i in idx]).numpy()
+    return float(np.abs(single - batched[idx]).max()), idx
 
 
 def _export_program(module: nn.Module, example: torch.Tensor) -> torch.export.ExportedProgram:
@@ -168,7 +182,8 @@ def export_policy(
     Raises :class:`ExportError` (after writing ``export.json``) when a file differs from the
     Python policy by more than ``tolerance`` at any checked state. ``export.json`` also records the
     float32 noise floor, ``python_batch_noise``: how far the Python policy one state at a time is
-    from itself on the whole batch (on the trained harvester 1.2e-5: float32 sums in another order)."""
+    from itself on the whole batch (float32 sums in another order; see :func:`python_batch_noise`),
+    and ``parity_on_noise_states``: each ``pi_ras`` file's difference on those same states."""
     check_formats(formats)
     policy = copy.deepcopy(policy).to("cpu").eval().requires_grad_(False)
     problem, out_dir = policy.problem, Path(out_dir)
@@ -177,9 +192,7 @@ def export_policy(
     modules = {"pi_ras": policy, "values": MonitoredValues(policy)}
     with torch.no_grad():
         reference = {name: _arrays(module(x)) for name, module in modules.items()}
-        # float32 noise floor: the Python policy one state at a time against the whole batch
-        single = torch.cat([policy(x[i : i + 1]) for i in range(min(len(x), 500))]).numpy()
-        python_noise = float(np.abs(single - reference["pi_ras"][0][: len(single)]).max())
+        python_noise, noise_idx = python_batch_noise(policy, x, reference["pi_ras"][0])
     hg = reference["values"][1]
     info = {
         "problem": problem.name,
@@ -193,6 +206,9 @@ def export_policy(
         "parity_states": {"n": len(x), "pi_H_side": int((hg > 0).sum()), "pi_V_side": int((hg <= 0).sum())},
         "tolerance": tolerance,
         "python_batch_noise": python_noise,
+        "python_batch_noise_states": len(noise_idx),
+        # each pi_ras file on the noise floor's own states (like for like with python_batch_noise)
+        "parity_on_noise_states": {},
         "torch": torch.__version__,
         "sources": sources or {},
     }
@@ -213,6 +229,9 @@ def export_policy(
             info["parity"][f"{name}_{fmt}"] = {
                 out: float(np.abs(a - b).max()) for out, a, b in zip(OUTPUTS[name], got, reference[name])
             }
+            if name == "pi_ras":
+                on_noise = np.abs(got[0][noise_idx] - reference[name][0][noise_idx]).max()
+                info["parity_on_noise_states"][f"{name}_{fmt}"] = float(on_noise)
     for name in modules:  # files of an earlier export in other formats would not match this one
         for fmt in set(FORMATS) - set(formats):
             stale = out_dir / f"{name}{FORMATS[fmt]}"
@@ -222,11 +241,14 @@ def export_policy(
     write_json(out_dir / "export.json", info)
     worst = {k: max(v.values()) for k, v in info["parity"].items()}
     log.info(
-        "export: %s in %s, largest |difference| to Python: %s (Python itself, batch 1 vs %d: %.1e)",
+        "export: %s in %s, largest |difference| to Python on %d states: %s; on %d of them, pi_ras %s "
+        "and Python itself, one state at a time vs the batch: %.1e",
         list(info["files"]),
         out_dir,
-        worst,
         len(x),
+        worst,
+        len(noise_idx),
+        info["parity_on_noise_states"],
         python_noise,
     )
     bad = {k: v for k, v in worst.items() if not v <= tolerance}

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from envs import get_problem
-from ras_torchrl.export import ExportError, export_policy, parity_states
+from ras_torchrl.export import ExportError, export_policy, parity_states, python_batch_noise
 from ras_torchrl.networks import StageNetworks
 from ras_torchrl.policy import SwitchingPolicy
 
@@ -69,3 +69,17 @@ def test_unknown_format_is_refused_before_any_work(tmp_path):
     with pytest.raises(ValueError, match="unknown or empty"):
         export_policy(random_policy(get_problem("double_integrator")), tmp_path / "out", formats=("tflite",))
     assert not (tmp_path / "out").exists()
+
+
+def test_noise_floor_is_measured_inside_and_outside_the_target():
+    """The noise floor of ``export.json`` samples both halves of the parity states: pi_H's states
+    inside T and pi_V's in the box (on T alone it missed the larger noise of pi_V's side)."""
+    problem = get_problem("double_integrator")
+    policy = random_policy(problem)
+    x = parity_states(policy, 4000, seed=2)
+    with torch.no_grad():
+        batched = policy(x).numpy()
+        noise, idx = python_batch_noise(policy, x, batched)
+    in_t = problem.target_margin(x[idx]) > 0
+    assert 0.3 < in_t.float().mean() < 0.7
+    assert 0.0 <= noise < 1e-4
