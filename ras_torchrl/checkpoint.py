@@ -75,6 +75,13 @@ def stage_checkpoint_path(run_dir: Path, stage: str, which: str = "last") -> Pat
     return Path(run_dir) / "checkpoints" / f"{stage}_{which}.pt"
 
 
+def run_dir_of(checkpoint: str | Path) -> Path | None:
+    """The run directory of a checkpoint at :func:`stage_checkpoint_path`'s place (``None`` for a
+    file elsewhere)."""
+    p = Path(checkpoint)
+    return p.parents[1] if p.parent.name == "checkpoints" else None
+
+
 def resolve_stage_checkpoint(path_or_run_dir: str | Path, stage: str) -> Path:
     """A checkpoint file, or a run directory whose best (else last) stage checkpoint is used."""
     p = Path(path_or_run_dir).expanduser()

@@ -26,6 +26,7 @@ from omegaconf import OmegaConf  # noqa: E402
 
 from envs import Problem, problem_from_config  # noqa: E402
 
+from .checkpoint import run_dir_of  # noqa: E402
 from .figures import draw_regions  # noqa: E402
 from .rollout import first_step  # noqa: E402
 
@@ -158,7 +159,8 @@ def write_report(run_dir, problem: Problem, cfg, metrics: dict, counterexamples:
     curves also come from the run directories of the evaluated checkpoints (``metrics["eval_sources"]``,
     for an evaluation of stages trained elsewhere)."""
     run_dir = Path(run_dir)
-    log_dirs = [run_dir, *(Path(p).parents[1] for p in metrics.get("eval_sources", {}).values())]
+    sources = (run_dir_of(p) for p in metrics.get("eval_sources", {}).values())
+    log_dirs = [run_dir, *(d for d in sources if d is not None)]
     point, dims = list(cfg.env.slice.point), tuple(cfg.env.slice.dims)
     out = [f"# {problem.name}: run report", ""]
     out += [

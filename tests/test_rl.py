@@ -7,7 +7,13 @@ from torch import nn
 
 from envs import get_problem
 from ras_torchrl.adversaries import disturbance_vertices, sampled_worst_case
-from ras_torchrl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from ras_torchrl.checkpoint import (
+    CheckpointError,
+    load_checkpoint,
+    run_dir_of,
+    save_checkpoint,
+    stage_checkpoint_path,
+)
 from ras_torchrl.loss import MaxMinDDPGLoss, reverse_gradient
 from ras_torchrl.networks import StageNetworks
 from ras_torchrl.policy import SwitchingPolicy
@@ -347,3 +353,9 @@ def test_prioritized_replay_takes_the_written_td_error():
     assert buffer.sampler._sum_tree[i] == pytest.approx(
         float(sample["td_error"][0]) + buffer.sampler._eps, rel=1e-3
     )
+
+
+def test_run_dir_of_inverts_the_checkpoint_layout(tmp_path):
+    """A report finds the learning curves of evaluated checkpoints in their run directories."""
+    assert run_dir_of(stage_checkpoint_path(tmp_path / "run", "V", "best")) == tmp_path / "run"
+    assert run_dir_of(tmp_path / "elsewhere" / "V.pt") is None
