@@ -250,7 +250,9 @@ def train_best_response(
     try:
         h_actor, h_critic = _fit_disturbance(problem, module, "H", TargetRule("H"), settings, device, bar)
         h_value = h_critic.module
-        rule = TargetRule("V", h_value, settings.hg_threshold, settings.algo.reach_margin_form)
+        rule = TargetRule(
+            "V", h_value, settings.hg_threshold, settings.algo.reach_margin_form, settings.algo.reach_scale
+        )
         v_actor, _ = _fit_disturbance(problem, module, "V", rule, settings, device, bar)
     finally:
         bar.close()

@@ -25,3 +25,16 @@ def bellman_target(
     elif undiscounted is not None:
         raise ValueError(f"undiscounted must be 'positive', 'negative' or None, got {undiscounted!r}")
     return torch.minimum(avoid, torch.maximum(reach, disc))
+
+
+def scale_reach(reach: torch.Tensor, scale: float) -> torch.Tensor:
+    """``reach`` with its positive part multiplied by ``scale > 0`` (``algo.reach_scale``).
+
+    The backup commutes with this map (monotone, sign-preserving, ``phi(gamma v) = gamma phi(v)``),
+    and the sign of a reach-avoid value depends only on the signs of the margins along the
+    trajectories, so ``{V > 0}`` is the same for every scale. What changes is the value of a reach
+    after ``t`` steps, ``gamma^t * scale * g``: a slow reach keeps a value above the critic's noise.
+    """
+    if not scale > 0:
+        raise ValueError(f"reach_scale must be > 0, got {scale}")
+    return reach if scale == 1 else torch.where(reach > 0, scale * reach, reach)

@@ -35,6 +35,7 @@ import torch
 from torch import nn
 
 from .reachability import bellman_target as bellman_target  # one backup for this and the grid solver
+from .reachability import scale_reach
 
 STAGES = ("H", "V", "RA")
 
@@ -57,6 +58,8 @@ class TargetRule(nn.Module):
         h_value: stage V only: frozen stage-H value ``x -> H(x)`` (batched, no gradient).
         hg_threshold: stage V only: kernel membership threshold of :func:`transform_hg`.
         reach_margin_form: stages V and RA: margin form (default) or the paper's discount.
+        reach_scale: stages V and RA: factor on the positive part of ``reach``
+            (:func:`~ras_torchrl.reachability.scale_reach`; the set ``{V > 0}`` does not depend on it).
     """
 
     def __init__(
@@ -65,6 +68,7 @@ class TargetRule(nn.Module):
         h_value: nn.Module | None = None,
         hg_threshold: float = 0.0,
         reach_margin_form: bool = True,
+        reach_scale: float = 1.0,
     ):
         super().__init__()
         if stage not in STAGES:
@@ -76,6 +80,8 @@ class TargetRule(nn.Module):
         self.undiscounted = "positive" if stage == "H" else ("negative" if reach_margin_form else None)
         self.h_value = h_value
         self.hg_threshold = float(hg_threshold)
+        scale_reach(torch.ones(()), reach_scale)  # validates it
+        self.reach_scale = float(reach_scale)
         if h_value is not None:
             h_value.requires_grad_(False)
 
@@ -95,7 +101,7 @@ class TargetRule(nn.Module):
         if self.stage == "H":
             return torch.minimum(g, l), torch.full_like(g, -torch.inf)
         if self.stage == "RA":
-            return l, g
+            return l, scale_reach(g, self.reach_scale)
         with torch.no_grad():
             h = self.h_value(x).squeeze(-1)
-        return l, transform_hg(h, g, self.hg_threshold)
+        return l, scale_reach(transform_hg(h, g, self.hg_threshold), self.reach_scale)

@@ -80,7 +80,7 @@ class StageTrainer:
         start = self.stage_cfg.get("gamma_start")
         self.gamma_start = self.gamma if start is None else float(start)
         torch.manual_seed(seed)
-        rule = TargetRule(stage, h_value, cfg.hg_threshold, cfg.reach_margin_form)
+        rule = TargetRule(stage, h_value, cfg.hg_threshold, cfg.reach_margin_form, cfg.reach_scale)
         self.nets = StageNetworks(problem, {"critic": cfg.critic, **cfg.network}, rule.initial_bound(problem))
         self.nets.to(self.device)
         self.loss = MaxMinDDPGLoss(

@@ -95,6 +95,23 @@ def test_bellman_target_rules_on_hand_made_batch():
         TargetRule("X")
 
 
+def test_reach_scale_multiplies_only_the_positive_reach():
+    p = get_problem("double_integrator")
+    td = batch(p, torch.tensor([[0.5, 0.0], [1.5, 0.0], [-0.2, 4.8]]))
+    g = td["control", "info", "target_margin"]
+    a, r = TargetRule("RA", reach_scale=10.0)(*margins(td))
+    torch.testing.assert_close(r, torch.where(g > 0, 10 * g, g))
+    torch.testing.assert_close(a, TargetRule("RA")(*margins(td))[0])  # the avoid term is left alone
+    h = Const(lambda x: -x[..., 0].abs() + 0.6)  # kernel |x1| <= 0.6: H_g = g there, else H < 0
+    _, r1 = TargetRule("V", h)(*margins(td))
+    _, r10 = TargetRule("V", h, reach_scale=10.0)(*margins(td))
+    torch.testing.assert_close(r10, torch.where(r1 > 0, 10 * r1, r1))
+    assert (r1 < 0).any() and (r1 > 0).any()
+    for bad in (0.0, -1.0):
+        with pytest.raises(ValueError, match="reach_scale must be > 0"):
+            TargetRule("RA", reach_scale=bad)
+
+
 def test_margin_forms_leave_one_side_undiscounted():
     avoid = torch.tensor([0.8, 0.8, -0.3, 0.8])
     nxt = torch.tensor([0.5, -0.5, 0.5, 0.9])

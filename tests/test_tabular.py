@@ -68,6 +68,25 @@ def test_bellman_fixed_points(problem, small):
     assert (s.kernel <= s.ras_set).all() and (s.kernel <= (g > 0)).all()
 
 
+def test_reach_scale_leaves_the_sets_and_scales_the_values_above_0(problem, small):
+    """``{V > 0}`` and ``{V_RA > 0}`` do not depend on ``reach_scale`` (``scale_reach``): on the grid
+    they agree but for interpolation at the boundary, while the positive values grow."""
+    scaled = solve(
+        problem,
+        resolution=151,
+        control_points=CFG.control_points,
+        disturbance_points=CFG.disturbance_points,
+        tolerance=CFG.tolerance,
+        reach_scale=10.0,
+    )
+    assert torch.equal(scaled.kernel, small.kernel)  # stage H has no reach term
+    for name in ("V", "V_RA"):
+        a, b = getattr(small, name), getattr(scaled, name)
+        differ = ((a > 0) ^ (b > 0)).sum().item()
+        assert differ <= 0.01 * ((a > 0) | (b > 0)).sum().item(), name  # boundary nodes only
+        assert b.max() > 2 * a.max(), name
+
+
 def test_default_grid_matches_oracle(default, oracle):
     kernel, ras = oracle
     vols = default.volumes()

@@ -11,6 +11,10 @@ hg_threshold: 0.0
 # stages V and RA in margin form (values below 0 undiscounted: a state that never reaches gets its
 # closest approach instead of 0-); false: the paper's discounted V (see ras_torchrl/targets.py)
 reach_margin_form: true
+# stages V and RA: factor on the positive part of the reach term (H_g in V, g in RA). {V > 0} does
+# not depend on it (ras_torchrl/reachability.py, scale_reach); a reach after t steps is worth
+# gamma^t * reach_scale * g, so a larger factor keeps slow reaches above the critic's noise
+reach_scale: 1.0
 network:
   actor_hidden: [128, 128]
   critic_hidden: [256, 256, 256]

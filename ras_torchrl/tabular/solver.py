@@ -17,6 +17,7 @@ import time
 import torch
 from tqdm.auto import tqdm
 
+from ..reachability import scale_reach
 from .actions import action_set
 from .bellman import GridGame, TargetRule, backup, make_game
 from .grid import Grid, make_grid
@@ -116,6 +117,7 @@ def solve(
     tolerance: float = 1e-5,
     max_iterations: int = 2000,
     with_ra: bool = True,
+    reach_scale: float = 1.0,
     device="cpu",
     dtype=torch.float32,
     progress: bool = False,
@@ -123,6 +125,8 @@ def solve(
     """Solve stage H, then H_g, stage V and (``with_ra``) the RA baseline on a grid.
 
     ``control_points`` / ``disturbance_points``: values per action dimension, box corners included.
+    ``reach_scale``: factor on the positive part of V's and V_RA's reach terms (``scale_reach``;
+    the sets do not depend on it, the values above 0 do).
     """
     if not 0 < gamma < 1:
         raise ValueError(f"gamma must be in (0, 1), got {gamma}")
@@ -154,12 +158,12 @@ def solve(
     H = torch.clamp(h_margin, max=0)
     H_g = torch.where(h_margin > 0, g, H)
     V, conv["V"] = value_iteration(
-        game, rule("V", l, problem.safety_margin, H_g), tolerance, max_iterations, progress
+        game, rule("V", l, problem.safety_margin, scale_reach(H_g, reach_scale)), tolerance, max_iterations, progress
     )
     V_RA = None
     if with_ra:
         V_RA, conv["RA"] = value_iteration(
-            game, rule("RA", l, problem.safety_margin, g), tolerance, max_iterations, progress
+            game, rule("RA", l, problem.safety_margin, scale_reach(g, reach_scale)), tolerance, max_iterations, progress
         )
     return TabularSolution(
         problem, grid, controls, disturbances, gamma, h_margin, H, H_g, V, V_RA, conv, setup
