@@ -158,12 +158,20 @@ def solve(
     H = torch.clamp(h_margin, max=0)
     H_g = torch.where(h_margin > 0, g, H)
     V, conv["V"] = value_iteration(
-        game, rule("V", l, problem.safety_margin, scale_reach(H_g, reach_scale)), tolerance, max_iterations, progress
+        game,
+        rule("V", l, problem.safety_margin, scale_reach(H_g, reach_scale)),
+        tolerance,
+        max_iterations,
+        progress,
     )
     V_RA = None
     if with_ra:
         V_RA, conv["RA"] = value_iteration(
-            game, rule("RA", l, problem.safety_margin, scale_reach(g, reach_scale)), tolerance, max_iterations, progress
+            game,
+            rule("RA", l, problem.safety_margin, scale_reach(g, reach_scale)),
+            tolerance,
+            max_iterations,
+            progress,
         )
     return TabularSolution(
         problem, grid, controls, disturbances, gamma, h_margin, H, H_g, V, V_RA, conv, setup
