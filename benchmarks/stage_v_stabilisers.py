@@ -32,6 +32,7 @@ VARIANTS = {
     "smoothing": ["algo.target_smoothing.noise=0.2"],
     "td_weighted": ["algo.critic_loss.td_weighted=true"],
     "batch4096": ["algo.stages.V.batch_size=4096"],
+    "reach_scale10": ["algo.reach_scale=10"],
 }
 
 
