@@ -81,6 +81,8 @@ def validate(cfg: DictConfig) -> None:
             "algo.replay_buffer.prioritized=true needs torchrl's compiled segment trees, which do not "
             f"load with torch {torch.__version__} (a torchrl wheel built for another torch); use false"
         )
+    if not algo.reach_scale > 0:
+        raise ValueError(f"algo.reach_scale must be > 0, got {algo.reach_scale}")
     if algo.optim.lr_end_factor <= 0:
         raise ValueError(f"algo.optim.lr_end_factor must be > 0, got {algo.optim.lr_end_factor}")
     for key in ("num_envs", "frames_per_batch", "updates_per_batch"):

@@ -80,7 +80,8 @@ class TargetRule(nn.Module):
         self.undiscounted = "positive" if stage == "H" else ("negative" if reach_margin_form else None)
         self.h_value = h_value
         self.hg_threshold = float(hg_threshold)
-        scale_reach(torch.ones(()), reach_scale)  # validates it
+        if not reach_scale > 0:
+            raise ValueError(f"reach_scale must be > 0, got {reach_scale}")
         self.reach_scale = float(reach_scale)
         if h_value is not None:
             h_value.requires_grad_(False)

@@ -341,6 +341,7 @@ def compose(overrides):
         ("algo.critic_loss.loss_function=huber", "unknown algo.critic_loss.loss_function 'huber'"),
         ("algo.stages.V.gamma_start=1.0", "algo.stages.V.gamma_start must be in (0, 1)"),
         ("algo.optim.lr_end_factor=0", "algo.optim.lr_end_factor must be > 0"),
+        ("algo.reach_scale=0", "algo.reach_scale must be > 0"),
         ("export.formats=[onnx,tflite]", "export.formats: unknown or empty"),
         ("export.check_states=1", "export.check_states must be >= 2"),
     ],
