@@ -1,8 +1,8 @@
 # @package _global_
 # The VTOL with a longer stage V (60k updates, 1.5 times the CPU default's): the stage-V score
-# rose to a plateau of about 0.32 by 35k and held it to 60k; evaluated, accuracy 0.949 and pi_RAS
-# success 0.971 (0.950 under the strongest adversary) against the default's 0.930 / 0.959 (README).
-# About 70 min on the idle 2-core machine (estimated from the default's rates, not measured).
+# rose from 0.308 at 40k to 0.347 at 60k; evaluated, accuracy 0.949 and pi_RAS success 0.966
+# (0.946 under the strongest adversary) against the default's 0.930 / 0.959 (README).
+# stage=all took 70 min on the idle 2-core machine (threads=2).
 #   python -m ras_torchrl experiment=vtol_long
 defaults:
   - override /env: vtol
