@@ -33,6 +33,8 @@ VARIANTS = {
     "td_weighted": ["algo.critic_loss.td_weighted=true"],
     "batch4096": ["algo.stages.V.batch_size=4096"],
     "reach_scale10": ["algo.reach_scale=10"],
+    "target_steps4": ["algo.target_steps=4"],
+    "weight_average": ["algo.weight_average=0.999"],
 }
 
 

@@ -11,6 +11,10 @@ the whole stage-H loop (collector, replay buffer, losses, optimizers, soft updat
 ``algo.compile=true`` (``torch.compile`` of the losses), end to end, compile time included:
 seconds of the first update (the compile), the steady rate after it, the whole loop's time, and
 the number of updates from which compiling pays off.
+
+``--target-steps K [K ...]``: instead, the value-critic stage-V loop (the frozen stage-H value of a
+fresh stage-H network labels ``H_g``, at the problem's sizes) with ``algo.target_steps=K``: its
+rate for each ``K``, medians of ``--repeats`` runs, and the cost relative to ``K = 1``.
 """
 
 from __future__ import annotations
@@ -25,20 +29,21 @@ import torch
 from omegaconf import OmegaConf
 
 from envs import PROBLEMS, get_problem
+from ras_torchrl.networks import StageNetworks
 from ras_torchrl.trainer import StageTrainer
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 
 
-def algo_config(problem: str, critic: str, updates: int, compile_: bool = False):
+def algo_config(problem: str, critic: str, updates: int, compile_: bool = False, stage: str = "H"):
     cfg = OmegaConf.merge(
         OmegaConf.load(CONF / "algo" / "ddpg.yaml"),
         OmegaConf.load(CONF / "tuned" / f"ddpg_{problem}.yaml").algo,
     )
     cfg.critic = critic
     cfg.compile = compile_
-    cfg.stages.H.updates = updates
-    cfg.collector.init_random_frames = cfg.stages.H.batch_size
+    cfg.stages[stage].updates = updates
+    cfg.collector.init_random_frames = cfg.stages[stage].batch_size
     cfg.train.progress_bar = False
     cfg.train.checkpoint_interval = 10**9
     return cfg
@@ -47,6 +52,18 @@ def algo_config(problem: str, critic: str, updates: int, compile_: bool = False)
 def loop_rate(problem: str, critic: str, updates: int) -> float:
     with tempfile.TemporaryDirectory() as run_dir:
         trainer = StageTrainer(get_problem(problem), "H", algo_config(problem, critic, updates), run_dir)
+        trainer.train()
+        return trainer.updates / trainer.train_seconds
+
+
+def stage_v_rate(problem: str, updates: int, target_steps: int) -> float:
+    """Updates per second of the value-critic stage-V loop with ``algo.target_steps``."""
+    p = get_problem(problem)
+    cfg = algo_config(problem, "value", updates, stage="V")
+    cfg.target_steps = target_steps
+    h_value = StageNetworks(p, {"critic": "value", **cfg.network}).eval().value()
+    with tempfile.TemporaryDirectory() as run_dir:
+        trainer = StageTrainer(p, "V", cfg, run_dir, h_value=h_value)
         trainer.train()
         return trainer.updates / trainer.train_seconds
 
@@ -78,7 +95,19 @@ def main() -> None:
     parser.add_argument("--updates", type=int, default=300)
     parser.add_argument("--problems", nargs="+", default=list(PROBLEMS))
     parser.add_argument("--compile", action="store_true", help="eager vs torch.compile, end to end")
+    parser.add_argument("--target-steps", type=int, nargs="+", help="stage-V rate per algo.target_steps")
     args = parser.parse_args()
+    if args.target_steps:
+        print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, median of {args.repeats} runs")
+        print(f"{'problem':<18} {'target_steps':>12} {'V upd/s':>8} {'cost vs 1':>10}")
+        for name in args.problems:
+            rates = {
+                k: statistics.median(stage_v_rate(name, args.updates, k) for _ in range(args.repeats))
+                for k in sorted({1, *args.target_steps})
+            }
+            for k, rate in rates.items():
+                print(f"{name:<18} {k:>12} {rate:>8.1f} {rates[1] / rate:>10.2f}", flush=True)
+        return
     if args.compile:
         print(
             f"torch {torch.__version__}, {torch.get_num_threads()} threads, {args.updates} updates, stage H"

@@ -10,6 +10,14 @@ the next value comes from the target networks,
 Actor loss: ``-W(x, pi_u(x), pi_d(x))`` with the critic frozen and the disturbance's gradient
 reversed, so one backward pass makes ``pi_u`` ascend and ``pi_d`` descend the same critic.
 
+With ``critic="value"`` the target may look ``target_steps = k`` steps ahead: the target actors'
+path ``x_{i+1} = f(x_i, pi_u'(x_i), pi_d'(x_i))`` through the known dynamics, one backup per step,
+
+    y = min(avoid_0, max(reach_0, gamma * min(avoid_1, max(reach_1, ... gamma * V'(x_k))))),
+
+the k-step return of the reachability game (k = 1: the paper's target). A reach k steps ahead
+then reaches the target in one update instead of k.
+
 Stabilisers (README, "Stabilising stage V"): a critic ensemble whose lowest member is ``W``
 (twin critics for 2, see :mod:`ras_torchrl.networks`); target-policy smoothing (clipped Gaussian
 noise on the target actors' actions, as TD3); and LCRL's TD-error-weighted critic loss
@@ -104,6 +112,7 @@ class MaxMinDDPGLoss(LossModule):
         td_weighted: bool = False,
         target_noise: float = 0.0,
         target_noise_clip: float = 0.5,
+        target_steps: int = 1,
     ):
         super().__init__()
         if not 0.0 < gamma < 1.0:
@@ -114,6 +123,8 @@ class MaxMinDDPGLoss(LossModule):
             raise ValueError(f"unknown loss_function {loss_function!r}; valid: {', '.join(LOSS_FUNCTIONS)}")
         if target_noise < 0 or target_noise_clip < 0:
             raise ValueError("target_noise and target_noise_clip must be >= 0")
+        if target_steps < 1 or (target_steps > 1 and critic_type != "value"):
+            raise ValueError(f"target_steps must be >= 1, and 1 with critic 'q'; got {target_steps}")
         self.convert_to_functional(control_actor, "control_actor", create_target_params=True)
         self.convert_to_functional(disturbance_actor, "disturbance_actor", create_target_params=True)
         self.convert_to_functional(critic, "critic", create_target_params=True)
@@ -124,6 +135,7 @@ class MaxMinDDPGLoss(LossModule):
         self.register_buffer("gamma", torch.tensor(float(gamma)), persistent=False)
         self.loss_function, self.td_weighted = loss_function, bool(td_weighted)
         self.target_noise, self.target_noise_clip = float(target_noise), float(target_noise_clip)
+        self.target_steps = int(target_steps)
         self._set_in_keys()
 
     def _set_in_keys(self) -> None:
@@ -164,14 +176,34 @@ class MaxMinDDPGLoss(LossModule):
         with self.target_critic_params.to_module(self.critic):
             return self.critic.module(*args)
 
+    def _target_step(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The target actors' actions at ``x``."""
+        return self._act(x, "control", target=True), self._act(x, "disturbance", target=True)
+
+    def _bootstrap(self, x: torch.Tensor) -> torch.Tensor:
+        """``W'(f(x, pi_u'(x), pi_d'(x)))`` (``critic="value"``), or ``Q'(x, pi_u'(x), pi_d'(x))``
+        at the next state ``x`` (``critic="q"``), shape ``[B, 1]``."""
+        return combine_members(self._critic_value(x, *self._target_step(x), target=True)).squeeze(-1)
+
     def next_value(self, td: TensorDictBase) -> torch.Tensor:
         """Target-network estimate of ``max_u min_d W(f(x, u, d))``, shape ``[B, 1]``."""
-        x = td.get(self.tensor_keys.observation)
         if self.critic_type == "q":
-            x = td.get(("next", *_tuple(self.tensor_keys.observation)))
-        u = self._act(x, "control", target=True)
-        d = self._act(x, "disturbance", target=True)
-        return combine_members(self._critic_value(x, u, d, target=True)).squeeze(-1)
+            return self._bootstrap(td.get(("next", *_tuple(self.tensor_keys.observation))))
+        return self._bootstrap(td.get(self.tensor_keys.observation))
+
+    def target(self, td: TensorDictBase) -> torch.Tensor:
+        """The stage's Bellman target at the batch, ``[B, 1]``: ``target_steps`` backups along the
+        target actors' path through ``f`` (one with ``critic="q"``), bootstrapped from the target critic."""
+        k = self.tensor_keys
+        x = td.get(k.observation)
+        backups = [self.rule(x, td.get(k.target_margin), td.get(k.safety_margin))]
+        for _ in range(1, self.target_steps):
+            x = self.problem.step(x, *self._target_step(x))
+            backups.append(self.rule(x, self.problem.target_margin(x), self.problem.safety_margin(x)))
+        value = self.next_value(td) if self.target_steps == 1 else self._bootstrap(x)
+        for avoid, reach in reversed(backups):
+            value = bellman_target(avoid, reach, value, self.gamma, self.rule.undiscounted)
+        return value
 
     def value(self, td: TensorDictBase) -> torch.Tensor:
         """The online critic's members at the batch, ``[B, n]``: ``Q(x, u, d)`` of the stored
@@ -187,8 +219,7 @@ class MaxMinDDPGLoss(LossModule):
         """The critic's regression on the stage's Bellman target (written back: ``|TD error|``)."""
         k = self.tensor_keys
         with torch.no_grad():
-            avoid, reach = self.rule(td.get(k.observation), td.get(k.target_margin), td.get(k.safety_margin))
-            target = bellman_target(avoid, reach, self.next_value(td), self.gamma, self.rule.undiscounted)
+            target = self.target(td)
         pred = self.value(td)  # [*B, members]
         target = target.unsqueeze(-1).expand_as(pred)
         loss = distance_loss(pred, target, self.loss_function)

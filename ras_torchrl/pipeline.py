@@ -83,6 +83,10 @@ def validate(cfg: DictConfig) -> None:
         )
     if not algo.reach_scale > 0:
         raise ValueError(f"algo.reach_scale must be > 0, got {algo.reach_scale}")
+    if algo.target_steps < 1 or (algo.target_steps > 1 and algo.critic != "value"):
+        raise ValueError(f"algo.target_steps must be >= 1, and 1 with algo.critic=q; got {algo.target_steps}")
+    if not 0.0 <= algo.weight_average < 1.0:
+        raise ValueError(f"algo.weight_average must be in [0, 1), got {algo.weight_average}")
     if algo.optim.lr_end_factor <= 0:
         raise ValueError(f"algo.optim.lr_end_factor must be > 0, got {algo.optim.lr_end_factor}")
     for key in ("num_envs", "frames_per_batch", "updates_per_batch"):

@@ -13,6 +13,7 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig
 from tensordict import TensorDict
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from torchrl.objectives import SoftUpdate
 from tqdm.auto import tqdm
 
@@ -83,6 +84,13 @@ class StageTrainer:
         rule = TargetRule(stage, h_value, cfg.hg_threshold, cfg.reach_margin_form, cfg.reach_scale)
         self.nets = StageNetworks(problem, {"critic": cfg.critic, **cfg.network}, rule.initial_bound(problem))
         self.nets.to(self.device)
+        #: ``algo.weight_average``: an exponential moving average of the three networks' weights;
+        #: when on, the averaged networks are the stage's result (evaluated, checkpointed, used by
+        #: the next stages), and the online ones only train
+        decay = float(cfg.get("weight_average", 0.0))
+        self.averaged = (
+            AveragedModel(self.nets, multi_avg_fn=get_ema_multi_avg_fn(decay)) if decay > 0 else None
+        )
         self.loss = MaxMinDDPGLoss(
             self.nets.control,
             self.nets.disturbance,
@@ -95,6 +103,7 @@ class StageTrainer:
             td_weighted=cfg.critic_loss.td_weighted,
             target_noise=cfg.target_smoothing.noise,
             target_noise_clip=cfg.target_smoothing.clip,
+            target_steps=cfg.target_steps,
         ).to(self.device)
         self.target_updater = SoftUpdate(self.loss, tau=self.stage_cfg.tau)
         # torch.compile of the two loss computations (the backward passes and optimiser steps
@@ -141,7 +150,8 @@ class StageTrainer:
             "stage": self.stage,
             "problem": self.problem.describe(),
             "network_config": self.nets.config,
-            "networks": self.nets.state_dict(),
+            "networks": self.result.state_dict(),
+            "weight_average": None if self.averaged is None else self.averaged.state_dict(),
             "loss": self.loss.state_dict(),
             "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
             "counters": {"updates": self.updates, "frames": self.frames, "train_seconds": self.train_seconds},
@@ -164,6 +174,11 @@ class StageTrainer:
                 f"from the configured {self.nets.config}"
             )
         self.loss.load_state_dict(ckpt["loss"])
+        if self.averaged is not None:
+            if ckpt.get("weight_average") is None:
+                log.warning("stage %s: no averaged weights in the checkpoint; averaging restarts", self.stage)
+            else:
+                self.averaged.load_state_dict(ckpt["weight_average"])
         for k, o in self.optimizers.items():
             o.load_state_dict(ckpt["optimizers"][k])
         c = ckpt["counters"]
@@ -228,6 +243,11 @@ class StageTrainer:
         self.batch_updates = ckpt["batch_updates"]
         return int(self.cfg.collector.updates_per_batch) - self.batch_updates
 
+    @property
+    def result(self) -> StageNetworks:
+        """The stage's networks: the averaged ones with ``algo.weight_average``, else the online ones."""
+        return self.nets if self.averaged is None else self.averaged.module
+
     def save(self, which: str = "last") -> Path:
         path = stage_checkpoint_path(self.run_dir, self.stage, which)
         if which == "last" and self.exact_resume:
@@ -276,6 +296,8 @@ class StageTrainer:
             self._step(("control", "disturbance"), loss_actor)
             out["loss_actor"] = loss_actor.detach()
         self.target_updater.step()
+        if self.averaged is not None:
+            self.averaged.update_parameters(self.nets)
         self.updates += 1
         return out
 
@@ -285,7 +307,9 @@ class StageTrainer:
             return {}
         self.nets.eval()
         with torch.no_grad():
-            metrics = self.evaluator(self.nets)
+            metrics = self.evaluator(self.result)
+            if self.averaged is not None:  # what the averaging buys, in the logs
+                metrics["online_score"] = self.evaluator(self.nets).get("score", float("nan"))
         self.nets.train()
         self.last_metrics = metrics
         self._log({f"eval/{k}": v for k, v in metrics.items()})

@@ -159,6 +159,34 @@ def test_critic_loss_fits_the_bellman_target(critic):
     assert final < 0.05 * first
 
 
+@pytest.mark.parametrize("stage", ["H", "RA"])
+def test_k_step_target_is_the_one_step_target_of_the_next_state_backed_up(stage):
+    """``target_steps=k``: ``y_k(x) = min(avoid(x), max(reach(x), gamma * y_{k-1}(x')))`` with
+    ``x' = f(x, pi_u'(x), pi_d'(x))``, down to the target critic's ``y_1``."""
+    torch.manual_seed(0)
+    p = get_problem("double_integrator")
+    nets = StageNetworks(p, {"critic": "value", **NET}, init_value=0.3)
+    rule = TargetRule(stage, reach_margin_form=False)
+    losses = {
+        k: MaxMinDDPGLoss(nets.control, nets.disturbance, nets.critic, rule, p, "value", 0.9, target_steps=k)
+        for k in (1, 2, 3)
+    }
+    for k in (2, 3):  # same target networks as the one-step loss
+        losses[k].load_state_dict(losses[1].state_dict())
+    x = p.sample(512, generator=torch.Generator().manual_seed(2))
+    td = batch(p, x)
+    with torch.no_grad():
+        x_next = p.step(x[:, None], *losses[1]._target_step(x[:, None]))[:, 0]
+        avoid, reach = rule(*margins(td))
+        for k in (2, 3):
+            ahead = losses[k - 1].target(batch(p, x_next))
+            expected = bellman_target(avoid, reach, ahead, 0.9, rule.undiscounted)
+            torch.testing.assert_close(losses[k].target(td), expected)
+        assert not torch.allclose(losses[3].target(td), losses[1].target(td))  # it looks further
+    with pytest.raises(ValueError, match="1 with critic 'q'"):
+        MaxMinDDPGLoss(nets.control, nets.disturbance, nets.critic, rule, p, "q", target_steps=2)
+
+
 @pytest.mark.parametrize("critic", ["q", "value"])
 def test_actor_loss_makes_control_ascend_and_disturbance_descend(critic):
     torch.manual_seed(0)

@@ -15,6 +15,15 @@ reach_margin_form: true
 # not depend on it (ras_torchrl/reachability.py, scale_reach); a reach after t steps is worth
 # gamma^t * reach_scale * g, so a larger factor keeps slow reaches above the critic's noise
 reach_scale: 1.0
+# exponential moving average of the three networks' weights, W_avg <- decay * W_avg + (1 - decay) * W
+# after every update (torch's AveragedModel): the averaged networks are the stage's result (its
+# set, its policies, its checkpoints); the online ones only train. 0: off; 0.999 averages over
+# about the last 1,000 updates. With it on, the logs also carry the online networks' eval/online_score
+weight_average: 0.0
+# critic="value" only: backups per target, along the target actors' path through the known
+# dynamics f, bootstrapped from the target critic after the last (1: the paper's one-step target;
+# k: a reach k steps ahead counts in one update; ras_torchrl/loss.py)
+target_steps: 1
 network:
   actor_hidden: [128, 128]
   critic_hidden: [256, 256, 256]
