@@ -18,6 +18,9 @@ path ``x_{i+1} = f(x_i, pi_u'(x_i), pi_d'(x_i))`` through the known dynamics, on
 the k-step return of the reachability game (k = 1: the paper's target). A reach k steps ahead
 then reaches the target in one update instead of k.
 
+With ``network.asinh_scale = c > 0`` the critic learns ``w = asinh(W / c)`` (``AsinhScale``): the
+regression and the actors' objective are in ``w``, the targets are computed on ``W``.
+
 Stabilisers (README, "Stabilising stage V"): a critic ensemble whose lowest member is ``W``
 (twin critics for 2, see :mod:`ras_torchrl.networks`); target-policy smoothing (clipped Gaussian
 noise on the target actors' actions, as TD3); and LCRL's TD-error-weighted critic loss
@@ -136,6 +139,10 @@ class MaxMinDDPGLoss(LossModule):
         self.loss_function, self.td_weighted = loss_function, bool(td_weighted)
         self.target_noise, self.target_noise_clip = float(target_noise), float(target_noise_clip)
         self.target_steps = int(target_steps)
+        output = getattr(critic.module, "output", None)
+        #: ``W -> w``, the space of the critic's regression and the actors' objective (identity, or
+        #: ``asinh(W / c)`` for a critic with an ``AsinhScale`` output)
+        self.regression_space = output.inverse if output is not None else (lambda w: w)
         self._set_in_keys()
 
     def _set_in_keys(self) -> None:
@@ -222,8 +229,9 @@ class MaxMinDDPGLoss(LossModule):
             target = self.target(td)
         pred = self.value(td)  # [*B, members]
         target = target.unsqueeze(-1).expand_as(pred)
-        loss = distance_loss(pred, target, self.loss_function)
-        delta = (pred - target).detach().abs()
+        w_pred, w_target = self.regression_space(pred), self.regression_space(target)
+        loss = distance_loss(w_pred, w_target, self.loss_function)
+        delta = (w_pred - w_target).detach().abs()
         if self.td_weighted:
             loss = loss * delta
         td.set(k.priority, delta.reshape(*td.shape, -1).mean(-1))
@@ -238,7 +246,7 @@ class MaxMinDDPGLoss(LossModule):
         u = self._act(x, "control")
         d = reverse_gradient(self._act(x, "disturbance"))
         with hold_out_net(self.critic):  # the critic is a fixed landscape for the actors
-            return -combine_members(self._critic_value(x, u, d)).mean()
+            return -self.regression_space(combine_members(self._critic_value(x, u, d))).mean()
 
     def forward(self, td: TensorDictBase) -> TensorDict:
         loss_value, info = self.loss_value(td)

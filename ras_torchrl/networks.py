@@ -6,7 +6,8 @@
   ``critic="value"``: ``V(x) -> "state_value"`` (paper Algorithm 1, targets through ``f``).
   With ``ensemble = n > 1`` the critic holds ``n`` independent members, outputs all of them
   (``[..., n]``), and the stage's value is their minimum (:func:`combine_members`): a state is
-  claimed only where every member agrees (twin critics for ``n = 2``).
+  claimed only where every member agrees (twin critics for ``n = 2``). With ``asinh_scale = c > 0``
+  it learns ``asinh(W / c)`` and outputs ``W`` (:class:`AsinhScale`).
 
 Every network sees the state through :class:`StateFeatures`: coordinates scaled by the
 problem's sampling box to about [-1, 1], angles as (cos, sin).
@@ -133,11 +134,39 @@ def constant_output(net: nn.Sequential, value: float = 0.0) -> nn.Sequential:
     return net
 
 
+class AsinhScale(nn.Module):
+    """A critic's output layer when it learns ``w = asinh(W / c)`` instead of ``W``: ``W = c sinh(w)``.
+
+    Odd and increasing, so ``{W > 0} = {w > 0}``; its slope at 0 is ``1 / c``, so a regression in
+    ``w`` (``inverse``) resolves values of size ``c`` near the sets' boundaries as finely as values
+    of size 1 (``c = 0``: ``W = w``, no transform).
+    """
+
+    def __init__(self, scale: float = 0.0):
+        super().__init__()
+        if scale < 0:
+            raise ValueError(f"asinh_scale must be >= 0, got {scale}")
+        self.scale = float(scale)
+
+    def forward(self, w: torch.Tensor) -> torch.Tensor:
+        return w if not self.scale else self.scale * torch.sinh(w)
+
+    def inverse(self, value: torch.Tensor) -> torch.Tensor:
+        """``w = asinh(W / c)``, the space the critic is regressed (and the actors are trained) in."""
+        return value if not self.scale else torch.asinh(value / self.scale)
+
+
 class QCritic(nn.Module):
     """``Q(x, u, d)`` of the game, actions scaled to [-1, 1]; ``[..., ensemble]`` members."""
 
     def __init__(
-        self, problem: Problem, hidden: list[int], activation: str, init_value: float = 0.0, ensemble: int = 1
+        self,
+        problem: Problem,
+        hidden: list[int],
+        activation: str,
+        init_value: float = 0.0,
+        ensemble: int = 1,
+        asinh_scale: float = 0.0,
     ):
         super().__init__()
         self.features = StateFeatures(problem)
@@ -145,27 +174,36 @@ class QCritic(nn.Module):
         self.d_scale = BoxScale(problem.disturbance_low, problem.disturbance_high)
         n_in = self.features.out_features + problem.control_dim + problem.disturbance_dim
         self.ensemble = ensemble
-        self.net = constant_output(mlp(n_in, 1, hidden, activation, ensemble), init_value)
+        self.output = AsinhScale(asinh_scale)
+        init = float(self.output.inverse(torch.tensor(float(init_value))))
+        self.net = constant_output(mlp(n_in, 1, hidden, activation, ensemble), init)
 
     def forward(self, x, u, d):
         z = torch.cat((self.features(x), self.u_scale.to_unit(u), self.d_scale.to_unit(d)), dim=-1)
-        return critic_members(self.net, z, self.ensemble)
+        return self.output(critic_members(self.net, z, self.ensemble))
 
 
 class ValueCritic(nn.Module):
     """State value ``V(x)`` (the paper's Algorithm 1); ``[..., ensemble]`` members."""
 
     def __init__(
-        self, problem: Problem, hidden: list[int], activation: str, init_value: float = 0.0, ensemble: int = 1
+        self,
+        problem: Problem,
+        hidden: list[int],
+        activation: str,
+        init_value: float = 0.0,
+        ensemble: int = 1,
+        asinh_scale: float = 0.0,
     ):
         super().__init__()
         self.features = StateFeatures(problem)
         self.ensemble = ensemble
+        self.output = AsinhScale(asinh_scale)
         net = mlp(self.features.out_features, 1, hidden, activation, ensemble)
-        self.net = constant_output(net, init_value)
+        self.net = constant_output(net, float(self.output.inverse(torch.tensor(float(init_value)))))
 
     def forward(self, x):
-        return critic_members(self.net, self.features(x), self.ensemble)
+        return self.output(critic_members(self.net, self.features(x), self.ensemble))
 
 
 def make_control_actor(problem: Problem, hidden: list[int], activation: str) -> TensorDictModule:
@@ -185,16 +223,17 @@ def make_critic(
     activation: str,
     init_value: float = 0.0,
     ensemble: int = 1,
+    asinh_scale: float = 0.0,
 ) -> TensorDictModule:
     if critic == "q":
         return ValueOperator(
-            QCritic(problem, hidden, activation, init_value, ensemble),
+            QCritic(problem, hidden, activation, init_value, ensemble, asinh_scale),
             in_keys=[CONTROL_OBS, CONTROL_ACTION, DISTURBANCE_ACTION],
             out_keys=["state_action_value"],
         )
     if critic == "value":
         return ValueOperator(
-            ValueCritic(problem, hidden, activation, init_value, ensemble),
+            ValueCritic(problem, hidden, activation, init_value, ensemble, asinh_scale),
             in_keys=[CONTROL_OBS],
             out_keys=["state_value"],
         )
@@ -223,7 +262,7 @@ class StageNetworks(nn.Module):
     """The three networks of one stage, built from a plain config dict (stored in checkpoints).
 
     ``config``: ``critic`` (``"q"`` | ``"value"``), ``actor_hidden``, ``critic_hidden``, ``activation``,
-    ``ensemble`` (critic members, default 1).
+    ``ensemble`` (critic members, default 1), ``asinh_scale`` (:class:`AsinhScale`, default 0).
     ``init_value``: the critic's initial constant output (weights are then trained or loaded).
     """
 
@@ -234,7 +273,13 @@ class StageNetworks(nn.Module):
         self.control = make_control_actor(problem, c["actor_hidden"], c["activation"])
         self.disturbance = make_disturbance_actor(problem, c["actor_hidden"], c["activation"])
         self.critic = make_critic(
-            problem, c["critic"], c["critic_hidden"], c["activation"], init_value, c["ensemble"]
+            problem,
+            c["critic"],
+            c["critic_hidden"],
+            c["activation"],
+            init_value,
+            ensemble=c["ensemble"],
+            asinh_scale=c["asinh_scale"],
         )
 
     @staticmethod
@@ -247,6 +292,7 @@ class StageNetworks(nn.Module):
             "critic_hidden": [int(w) for w in config["critic_hidden"]],
             "activation": str(config["activation"]),
             "ensemble": int(config.get("ensemble", 1)),
+            "asinh_scale": float(config.get("asinh_scale", 0.0)),
         }
 
     @property

@@ -67,6 +67,8 @@ def validate(cfg: DictConfig) -> None:
         raise ValueError(f"algo.gamma must be in (0, 1), got {algo.gamma}")
     if algo.network.get("ensemble", 1) < 1:
         raise ValueError(f"algo.network.ensemble must be >= 1, got {algo.network.ensemble}")
+    if algo.network.get("asinh_scale", 0.0) < 0:
+        raise ValueError(f"algo.network.asinh_scale must be >= 0, got {algo.network.asinh_scale}")
     if algo.critic_loss.loss_function not in LOSS_FUNCTIONS:
         raise ValueError(
             f"unknown algo.critic_loss.loss_function {algo.critic_loss.loss_function!r}; "

@@ -297,6 +297,37 @@ def test_critic_ensemble_value_is_its_lowest_member():
         assert loss.value(td).shape == (64, 1, 2) and loss.next_value(td).shape == (64, 1)
 
 
+@pytest.mark.parametrize("critic", ["q", "value"])
+def test_asinh_critic_keeps_the_sign_and_regresses_in_asinh_space(critic, tmp_path):
+    """``network.asinh_scale = c``: the critic outputs ``W = c sinh(w)`` and starts at its initial
+    value; the loss is the distance between ``asinh(W / c)`` and ``asinh(y / c)``."""
+    torch.manual_seed(0)
+    p = get_problem("double_integrator")
+    c = 0.01
+    nets = StageNetworks(p, {"critic": critic, **NET, "asinh_scale": c}, init_value=-0.2)
+    x = p.sample(256, generator=torch.Generator().manual_seed(3))
+    torch.testing.assert_close(nets.value()(x), torch.full((256, 1), -0.2))
+    out = nets.critic.module.output
+    w = torch.linspace(-8, 8, 101)
+    torch.testing.assert_close(out.inverse(out(w)), w)
+    assert torch.equal(out(w) > 0, w > 0)
+    near_0, near_1 = torch.tensor([1e-3, 1e-2]), torch.tensor([1.0, 1.009])  # the same gap in W
+    gap = lambda v: (out.inverse(v)[1] - out.inverse(v)[0]).item()  # noqa: E731
+    assert gap(near_0) > 50 * gap(near_1)  # near 0 it is resolved far more finely
+    for layer in [m for m in nets.critic.module.net if hasattr(m, "weight")]:
+        nn.init.normal_(layer.weight, std=0.3)
+    loss = MaxMinDDPGLoss(nets.control, nets.disturbance, nets.critic, TargetRule("RA"), p, critic, 0.95)
+    td = batch(p, x, x_next=p.step(x, torch.zeros(256, 1), torch.zeros(256, 1)))
+    value, info = loss.loss_value(td)
+    with torch.no_grad():
+        expected = (torch.asinh(loss.value(td) / c) - torch.asinh(loss.target(td)[:, None] / c)).pow(2).mean()
+    torch.testing.assert_close(value, expected)
+    # the config travels with the checkpoint; an older one without the key loads as c = 0
+    assert StageNetworks.normalise({"critic": critic, **NET})["asinh_scale"] == 0.0
+    again = StageNetworks.from_checkpoint(p, {"network_config": nets.config, "networks": nets.state_dict()})
+    torch.testing.assert_close(again.value()(x), nets.value()(x))
+
+
 def test_td_weighted_loss_and_target_smoothing():
     torch.manual_seed(0)
     p = get_problem("harvester")

@@ -31,6 +31,10 @@ network:
   # critic members; the stage's value is the lowest (2: twin critics, a set is claimed only where
   # both agree). Trained on the same target, the combined value also gives that target.
   ensemble: 1
+  # c > 0: the critic learns w = asinh(W / c) and outputs W = c sinh(w) (same sign, so the same
+  # sets); the regression in w resolves values of size c near the boundaries as finely as values
+  # of size 1, where slow reaches (gamma^t g) are otherwise inside the critic's noise. 0: off
+  asinh_scale: 0.0
 critic_loss:
   loss_function: l2          # l2 | l1 | smooth_l1 (TorchRL's distance_loss)
   td_weighted: false         # weight each state's loss by its |TD error| (LCRL)
