@@ -19,7 +19,9 @@ the k-step return of the reachability game (k = 1: the paper's target). A reach 
 then reaches the target in one update instead of k.
 
 With ``network.asinh_scale = c > 0`` the critic learns ``w = asinh(W / c)`` (``AsinhScale``): the
-regression and the actors' objective are in ``w``, the targets are computed on ``W``.
+regression is in ``w``; the targets and the actors' objective are on ``W`` (an objective in ``w``
+weights the states near the boundary by up to ``1 / c`` over the others, and the double
+integrator's pi_RAS then failed 56 % of its set).
 
 Stabilisers (README, "Stabilising stage V"): a critic ensemble whose lowest member is ``W``
 (twin critics for 2, see :mod:`ras_torchrl.networks`); target-policy smoothing (clipped Gaussian
@@ -140,8 +142,8 @@ class MaxMinDDPGLoss(LossModule):
         self.target_noise, self.target_noise_clip = float(target_noise), float(target_noise_clip)
         self.target_steps = int(target_steps)
         output = getattr(critic.module, "output", None)
-        #: ``W -> w``, the space of the critic's regression and the actors' objective (identity, or
-        #: ``asinh(W / c)`` for a critic with an ``AsinhScale`` output)
+        #: ``W -> w``, the space of the critic's regression (identity, or ``asinh(W / c)`` for a
+        #: critic with an ``AsinhScale`` output)
         self.regression_space = output.inverse if output is not None else (lambda w: w)
         self._set_in_keys()
 
@@ -246,7 +248,7 @@ class MaxMinDDPGLoss(LossModule):
         u = self._act(x, "control")
         d = reverse_gradient(self._act(x, "disturbance"))
         with hold_out_net(self.critic):  # the critic is a fixed landscape for the actors
-            return -self.regression_space(combine_members(self._critic_value(x, u, d))).mean()
+            return -combine_members(self._critic_value(x, u, d)).mean()
 
     def forward(self, td: TensorDictBase) -> TensorDict:
         loss_value, info = self.loss_value(td)

@@ -29,7 +29,7 @@ from .networks import ACTIVATIONS, CRITICS
 from .policy import SwitchingPolicy
 from .report import write_report
 from .targets import transform_hg
-from .trainer import StageTrainer
+from .trainer import StageTrainer, stage_network
 
 log = logging.getLogger(__name__)
 
@@ -61,14 +61,8 @@ def validate(cfg: DictConfig) -> None:
     algo = cfg.algo
     if algo.critic not in CRITICS:
         raise ValueError(f"unknown critic {algo.critic!r}; valid: {', '.join(CRITICS)}")
-    if algo.network.activation not in ACTIVATIONS:
-        raise ValueError(f"unknown activation {algo.network.activation!r}; valid: {', '.join(ACTIVATIONS)}")
     if not 0.0 < algo.gamma < 1.0:
         raise ValueError(f"algo.gamma must be in (0, 1), got {algo.gamma}")
-    if algo.network.get("ensemble", 1) < 1:
-        raise ValueError(f"algo.network.ensemble must be >= 1, got {algo.network.ensemble}")
-    if algo.network.get("asinh_scale", 0.0) < 0:
-        raise ValueError(f"algo.network.asinh_scale must be >= 0, got {algo.network.asinh_scale}")
     if algo.critic_loss.loss_function not in LOSS_FUNCTIONS:
         raise ValueError(
             f"unknown algo.critic_loss.loss_function {algo.critic_loss.loss_function!r}; "
@@ -96,6 +90,17 @@ def validate(cfg: DictConfig) -> None:
             raise ValueError(f"algo.collector.{key} must be >= 1, got {algo.collector[key]}")
     for stage in ("H", "V", "RA"):
         s = algo.stages[stage]
+        net = stage_network(algo, stage)
+        own = any(v is not None for v in (s.get("network") or {}).values())
+        where = f"algo.stages.{stage}.network" if own else "algo.network"
+        if unknown := set(net) - {"critic", *algo.network}:
+            raise ValueError(f"{where}: unknown keys {sorted(unknown)}; valid: {', '.join(algo.network)}")
+        if net["activation"] not in ACTIVATIONS:
+            raise ValueError(f"unknown activation {net['activation']!r}; valid: {', '.join(ACTIVATIONS)}")
+        if net.get("ensemble", 1) < 1:
+            raise ValueError(f"{where}.ensemble must be >= 1, got {net['ensemble']}")
+        if net.get("asinh_scale", 0.0) < 0:
+            raise ValueError(f"{where}.asinh_scale must be >= 0, got {net['asinh_scale']}")
         if s.updates < 1 or s.episode_steps < 1 or not 0 <= s.target_fraction <= 1:
             raise ValueError(
                 f"algo.stages.{stage}: need updates >= 1, episode_steps >= 1, target_fraction in [0, 1]"

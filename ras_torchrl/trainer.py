@@ -11,7 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDict
 from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from torchrl.objectives import SoftUpdate
@@ -26,6 +26,14 @@ from .networks import StageNetworks
 from .targets import TargetRule
 
 log = logging.getLogger(__name__)
+
+
+def stage_network(cfg: DictConfig, stage: str) -> dict:
+    """The network config of ``stage``: ``algo.network`` with the non-null keys of
+    ``algo.stages.<stage>.network`` on top (the authors' code, too, sizes each stage's networks)."""
+    override = OmegaConf.to_container(cfg.stages[stage].get("network") or {})
+    mine = {k: v for k, v in override.items() if v is not None}
+    return {"critic": cfg.critic, **OmegaConf.to_container(cfg.network), **mine}
 
 
 def annealed_gamma(start: float, end: float, progress: float) -> float:
@@ -82,7 +90,7 @@ class StageTrainer:
         self.gamma_start = self.gamma if start is None else float(start)
         torch.manual_seed(seed)
         rule = TargetRule(stage, h_value, cfg.hg_threshold, cfg.reach_margin_form, cfg.reach_scale)
-        self.nets = StageNetworks(problem, {"critic": cfg.critic, **cfg.network}, rule.initial_bound(problem))
+        self.nets = StageNetworks(problem, stage_network(cfg, stage), rule.initial_bound(problem))
         self.nets.to(self.device)
         #: ``algo.weight_average``: an exponential moving average of the three networks' weights;
         #: when on, the averaged networks are the stage's result (evaluated, checkpointed, used by
@@ -327,10 +335,13 @@ class StageTrainer:
         """Run (or finish) the stage; returns the metrics of its best checkpoint."""
         total = int(self.stage_cfg.updates)
         t = self.cfg.train
-        if self.done or self.updates >= total:
+        if self.updates >= total:
             log.info("stage %s already trained (%d updates)", self.stage, self.updates)
             self.done = True
             return self.best_metrics
+        if self.done:  # resumed with a larger budget: train on (the best checkpoint so far stays)
+            log.info("stage %s: continuing from %d to %d updates", self.stage, self.updates, total)
+            self.done = False
         collector = self.collector = make_collector(
             self.env,
             self.policy,

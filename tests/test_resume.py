@@ -96,3 +96,29 @@ def test_weight_average_is_the_moving_average_of_the_online_networks(tmp_path):
     assert trainer.last_metrics == {"score": 1.0, "online_score": 0.0}  # both were evaluated
     saved = torch.load(tmp_path / "checkpoints" / "H_last.pt")["networks"]
     assert all(torch.equal(saved[k], v) for k, v in result.items())
+
+
+def test_a_stage_network_key_overrides_algo_network_for_that_stage_only(tmp_path):
+    """``algo.stages.<S>.network``: its non-null keys replace ``algo.network``'s for stage S."""
+    cfg = algo(2, False)
+    cfg.stages.H.network.asinh_scale = 0.05
+    p = get_problem("double_integrator")
+    trainer = StageTrainer(p, "H", cfg, tmp_path, seed=3)
+    assert trainer.nets.config["asinh_scale"] == 0.05 and trainer.nets.config["critic_hidden"] == [32]
+    assert trainer.nets.critic.module.output.scale == 0.05
+    assert torch.load(trainer.save())["network_config"]["asinh_scale"] == 0.05
+    cfg.stages.H.network.asinh_scale = None  # null: algo.network's
+    assert StageTrainer(p, "H", cfg, tmp_path / "b", seed=3).nets.config["asinh_scale"] == 0.0
+
+
+def test_resuming_a_finished_stage_with_more_updates_trains_on(tmp_path):
+    p = get_problem("double_integrator")
+    StageTrainer(p, "H", algo(12, False), tmp_path, seed=3).train()
+    same = StageTrainer(p, "H", algo(12, False), tmp_path, seed=3, resume=True)
+    same.train()
+    assert same.updates == 12  # already trained
+    more = StageTrainer(p, "H", algo(20, False), tmp_path, seed=3, resume=True)
+    assert more.done and more.updates == 12
+    more.train()
+    assert more.done and more.updates == 20
+    assert torch.load(tmp_path / "checkpoints" / "H_last.pt")["counters"]["updates"] == 20

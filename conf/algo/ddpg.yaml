@@ -68,7 +68,9 @@ replay_buffer:
   alpha: 0.6
   beta: 0.4
 # per stage: gradient updates, batch size, soft-update rate of the target networks, episode length,
-# the fraction of resets drawn inside the target set T, and the discount (null: algo.gamma; the
+# the fraction of resets drawn inside the target set T, this stage's network (null: algo.network's
+# key; e.g. stages.V.network.asinh_scale=0.01 for stage V's critic only), and the discount
+# (null: algo.gamma; the
 # sets {H >= 0}, {V > 0} do not depend on it, but a reach value gamma^t g(x_t) must stay above the
 # critic's noise for slow reaches)
 stages:
@@ -83,6 +85,7 @@ stages:
     # and less precise (README, "Episode length of stage H"). V needs its policy's states: 50.
     episode_steps: 5
     target_fraction: 0.5
+    network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null}
   V:
     updates: 6000
     gamma: null
@@ -91,6 +94,7 @@ stages:
     tau: 0.005
     episode_steps: 50
     target_fraction: 0.1
+    network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null}
   RA:
     updates: 6000
     gamma: null
@@ -99,6 +103,7 @@ stages:
     tau: 0.005
     episode_steps: 50
     target_fraction: 0.1
+    network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null}
 train:
   log_interval: 100
   eval_interval: 1000
