@@ -152,16 +152,18 @@ class AsinhScale(nn.Module):
         return w if not self.scale else self.scale * torch.sinh(w)
 
     def inverse(self, value: torch.Tensor) -> torch.Tensor:
-        """``w = asinh(W / c)``, the space the critic is regressed (and the actors are trained) in."""
+        """``w = asinh(W / c)``, the space the critic is regressed in."""
         return value if not self.scale else torch.asinh(value / self.scale)
 
 
-class QCritic(nn.Module):
-    """``Q(x, u, d)`` of the game, actions scaled to [-1, 1]; ``[..., ensemble]`` members."""
+class _Critic(nn.Module):
+    """What both critics share: the state features, ``ensemble`` MLP members over them and
+    ``n_extra`` more inputs, starting at ``init_value``, and the output scale."""
 
     def __init__(
         self,
         problem: Problem,
+        n_extra: int,
         hidden: list[int],
         activation: str,
         init_value: float = 0.0,
@@ -170,40 +172,38 @@ class QCritic(nn.Module):
     ):
         super().__init__()
         self.features = StateFeatures(problem)
-        self.u_scale = BoxScale(problem.control_low, problem.control_high)
-        self.d_scale = BoxScale(problem.disturbance_low, problem.disturbance_high)
-        n_in = self.features.out_features + problem.control_dim + problem.disturbance_dim
         self.ensemble = ensemble
         self.output = AsinhScale(asinh_scale)
-        init = float(self.output.inverse(torch.tensor(float(init_value))))
-        self.net = constant_output(mlp(n_in, 1, hidden, activation, ensemble), init)
+        net = mlp(self.features.out_features + n_extra, 1, hidden, activation, ensemble)
+        self.net = constant_output(net, float(self.output.inverse(torch.tensor(float(init_value)))))
 
-    def forward(self, x, u, d):
-        z = torch.cat((self.features(x), self.u_scale.to_unit(u), self.d_scale.to_unit(d)), dim=-1)
+    def members(self, z: torch.Tensor) -> torch.Tensor:
+        """The members' values at inputs ``z`` (features first), ``[..., ensemble]``."""
         return self.output(critic_members(self.net, z, self.ensemble))
 
 
-class ValueCritic(nn.Module):
+class QCritic(_Critic):
+    """``Q(x, u, d)`` of the game, actions scaled to [-1, 1]; ``[..., ensemble]`` members."""
+
+    def __init__(self, problem: Problem, *args, **kwargs):
+        super().__init__(problem, problem.control_dim + problem.disturbance_dim, *args, **kwargs)
+        self.u_scale = BoxScale(problem.control_low, problem.control_high)
+        self.d_scale = BoxScale(problem.disturbance_low, problem.disturbance_high)
+
+    def forward(self, x, u, d):
+        return self.members(
+            torch.cat((self.features(x), self.u_scale.to_unit(u), self.d_scale.to_unit(d)), dim=-1)
+        )
+
+
+class ValueCritic(_Critic):
     """State value ``V(x)`` (the paper's Algorithm 1); ``[..., ensemble]`` members."""
 
-    def __init__(
-        self,
-        problem: Problem,
-        hidden: list[int],
-        activation: str,
-        init_value: float = 0.0,
-        ensemble: int = 1,
-        asinh_scale: float = 0.0,
-    ):
-        super().__init__()
-        self.features = StateFeatures(problem)
-        self.ensemble = ensemble
-        self.output = AsinhScale(asinh_scale)
-        net = mlp(self.features.out_features, 1, hidden, activation, ensemble)
-        self.net = constant_output(net, float(self.output.inverse(torch.tensor(float(init_value)))))
+    def __init__(self, problem: Problem, *args, **kwargs):
+        super().__init__(problem, 0, *args, **kwargs)
 
     def forward(self, x):
-        return self.output(critic_members(self.net, self.features(x), self.ensemble))
+        return self.members(self.features(x))
 
 
 def make_control_actor(problem: Problem, hidden: list[int], activation: str) -> TensorDictModule:
