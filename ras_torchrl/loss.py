@@ -19,9 +19,8 @@ the k-step return of the reachability game (k = 1: the paper's target). A reach 
 then reaches the target in one update instead of k.
 
 With ``network.asinh_scale = c > 0`` the critic learns ``w = asinh(W / c)`` (``AsinhScale``): the
-regression is in ``w``; the targets and the actors' objective are on ``W`` (an objective in ``w``
-weights the states near the boundary by up to ``1 / c`` over the others, and the double
-integrator's pi_RAS then failed 56 % of its set).
+regression is in ``w``; the targets and the actors' objective are on ``W`` (in ``w`` the objective
+would weight the states near the boundary by up to ``1 / c``; README, "Critic in asinh space").
 
 Stabilisers (README, "Stabilising stage V"): a critic ensemble whose lowest member is ``W``
 (twin critics for 2, see :mod:`ras_torchrl.networks`); target-policy smoothing (clipped Gaussian

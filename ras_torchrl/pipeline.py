@@ -90,11 +90,11 @@ def validate(cfg: DictConfig) -> None:
             raise ValueError(f"algo.collector.{key} must be >= 1, got {algo.collector[key]}")
     for stage in ("H", "V", "RA"):
         s = algo.stages[stage]
-        net = stage_network(algo, stage)
-        own = any(v is not None for v in (s.get("network") or {}).values())
+        own = {k for k, v in (s.get("network") or {}).items() if v is not None}
         where = f"algo.stages.{stage}.network" if own else "algo.network"
-        if unknown := set(net) - {"critic", *algo.network}:
+        if unknown := own - set(algo.network):
             raise ValueError(f"{where}: unknown keys {sorted(unknown)}; valid: {', '.join(algo.network)}")
+        net = stage_network(algo, stage)
         if net["activation"] not in ACTIVATIONS:
             raise ValueError(f"unknown activation {net['activation']!r}; valid: {', '.join(ACTIVATIONS)}")
         if net.get("ensemble", 1) < 1:

@@ -345,6 +345,7 @@ def compose(overrides):
         ("algo.network.asinh_scale=-1", "algo.network.asinh_scale must be >= 0"),
         ("algo.stages.V.network.asinh_scale=-1", "algo.stages.V.network.asinh_scale must be >= 0"),
         ("+algo.stages.RA.network.width=3", "algo.stages.RA.network: unknown keys ['width']"),
+        ("+algo.stages.V.network.critic=q", "algo.stages.V.network: unknown keys ['critic']"),
         ("algo.target_steps=0", "algo.target_steps must be >= 1"),
         ("algo.critic=q algo.target_steps=2", "and 1 with algo.critic=q; got 2"),
         ("algo.weight_average=1.0", "algo.weight_average must be in [0, 1)"),
