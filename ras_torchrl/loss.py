@@ -18,9 +18,10 @@ path ``x_{i+1} = f(x_i, pi_u'(x_i), pi_d'(x_i))`` through the known dynamics, on
 the k-step return of the reachability game (k = 1: the paper's target). A reach k steps ahead
 then reaches the target in one update instead of k.
 
-With ``network.asinh_scale = c > 0`` the critic learns ``w = asinh(W / c)`` (``AsinhScale``): the
-regression is in ``w``; the targets and the actors' objective are on ``W`` (in ``w`` the objective
-would weight the states near the boundary by up to ``1 / c``; README, "Critic in asinh space").
+With ``network.asinh_scale = c > 0`` the critic has two heads: the set's value, learned as
+``w = asinh(W / c)`` (``AsinhScale``; the regression is in ``w``, the targets on ``W``), and a
+plain value that the actors ascend and descend, regressed on its own target (README, "Critic in
+asinh space").
 
 Stabilisers (README, "Stabilising stage V"): a critic ensemble whose lowest member is ``W``
 (twin critics for 2, see :mod:`ras_torchrl.networks`); target-policy smoothing (clipped Gaussian
@@ -144,6 +145,8 @@ class MaxMinDDPGLoss(LossModule):
         #: ``W -> w``, the space of the critic's regression (identity, or ``asinh(W / c)`` for a
         #: critic with an ``AsinhScale`` output)
         self.regression_space = output.inverse if output is not None else (lambda w: w)
+        #: an asinh critic's second head, a plain value for the actors (``policy_value``)
+        self.policy_head = output is not None and output.scale > 0
         self._set_in_keys()
 
     def _set_in_keys(self) -> None:
@@ -173,54 +176,59 @@ class MaxMinDDPGLoss(LossModule):
         noise = (torch.randn_like(a) * self.target_noise).clamp(-clip, clip)
         return torch.clamp(a + noise * half, low, high)
 
-    def _critic_value(self, x, u, d, target: bool = False) -> torch.Tensor:
+    def _critic_value(self, x, u, d, target: bool = False, policy: bool = False) -> torch.Tensor:
         """``Q(x, u, d)``, or ``V(f(x, u, d))`` (``V(x)`` where ``u`` is ``None``); every ensemble
-        member, ``[B, n]``."""
+        member, ``[B, n]``; ``policy``: the actors' head of a two-head critic."""
         if self.critic_type == "value" and u is not None:
             x = self.problem.step(x, u, d)
         args = (x, u, d) if self.critic_type == "q" else (x,)
+        module = self.critic.module.policy_value if policy and self.policy_head else self.critic.module
         if not target:
-            return self.critic.module(*args)
+            return module(*args)
         with self.target_critic_params.to_module(self.critic):
-            return self.critic.module(*args)
+            return module(*args)
 
     def _target_step(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The target actors' actions at ``x``."""
         return self._act(x, "control", target=True), self._act(x, "disturbance", target=True)
 
-    def _bootstrap(self, x: torch.Tensor) -> torch.Tensor:
+    def _bootstrap(self, x: torch.Tensor, policy: bool = False) -> torch.Tensor:
         """``W'(f(x, pi_u'(x), pi_d'(x)))`` (``critic="value"``), or ``Q'(x, pi_u'(x), pi_d'(x))``
         at the next state ``x`` (``critic="q"``), shape ``[B, 1]``."""
-        return combine_members(self._critic_value(x, *self._target_step(x), target=True)).squeeze(-1)
+        value = self._critic_value(x, *self._target_step(x), target=True, policy=policy)
+        return combine_members(value).squeeze(-1)
 
-    def next_value(self, td: TensorDictBase) -> torch.Tensor:
+    def next_value(self, td: TensorDictBase, policy: bool = False) -> torch.Tensor:
         """Target-network estimate of ``max_u min_d W(f(x, u, d))``, shape ``[B, 1]``."""
         if self.critic_type == "q":
-            return self._bootstrap(td.get(("next", *_tuple(self.tensor_keys.observation))))
-        return self._bootstrap(td.get(self.tensor_keys.observation))
+            return self._bootstrap(td.get(("next", *_tuple(self.tensor_keys.observation))), policy)
+        return self._bootstrap(td.get(self.tensor_keys.observation), policy)
 
-    def target(self, td: TensorDictBase) -> torch.Tensor:
+    def target(self, td: TensorDictBase, policy: bool = False) -> torch.Tensor:
         """The stage's Bellman target at the batch, ``[B, 1]``: ``target_steps`` backups along the
-        target actors' path through ``f`` (one with ``critic="q"``), bootstrapped from the target critic."""
+        target actors' path through ``f`` (one with ``critic="q"``), bootstrapped from the target
+        critic (``policy``: from the actors' head of a two-head critic)."""
         k = self.tensor_keys
         x = td.get(k.observation)
         backups = [self.rule(x, td.get(k.target_margin), td.get(k.safety_margin))]
         for _ in range(1, self.target_steps):
             x = self.problem.step(x, *self._target_step(x))
             backups.append(self.rule(x, self.problem.target_margin(x), self.problem.safety_margin(x)))
-        value = self.next_value(td) if self.target_steps == 1 else self._bootstrap(x)
+        value = self.next_value(td, policy) if self.target_steps == 1 else self._bootstrap(x, policy)
         for avoid, reach in reversed(backups):
             value = bellman_target(avoid, reach, value, self.gamma, self.rule.undiscounted)
         return value
 
-    def value(self, td: TensorDictBase) -> torch.Tensor:
+    def value(self, td: TensorDictBase, policy: bool = False) -> torch.Tensor:
         """The online critic's members at the batch, ``[B, n]``: ``Q(x, u, d)`` of the stored
-        actions, or ``V(x)``."""
+        actions, or ``V(x)`` (``policy``: the actors' head of a two-head critic)."""
         k = self.tensor_keys
         x = td.get(k.observation)
         if self.critic_type == "q":
-            return self._critic_value(x, td.get(k.control_action), td.get(k.disturbance_action))
-        return self._critic_value(x, None, None)
+            return self._critic_value(
+                x, td.get(k.control_action), td.get(k.disturbance_action), policy=policy
+            )
+        return self._critic_value(x, None, None, policy=policy)
 
     # ----------------------------------------------------------------- losses
     def loss_value(self, td: TensorDictBase) -> tuple[torch.Tensor, dict]:
@@ -233,6 +241,13 @@ class MaxMinDDPGLoss(LossModule):
         w_pred, w_target = self.regression_space(pred), self.regression_space(target)
         loss = distance_loss(w_pred, w_target, self.loss_function)
         delta = (w_pred - w_target).detach().abs()
+        if self.policy_head:  # the actors' head regresses on its own target, in W
+            with torch.no_grad():
+                policy_target = self.target(td, policy=True)
+            policy_pred = self.value(td, policy=True)
+            loss = loss + distance_loss(
+                policy_pred, policy_target.unsqueeze(-1).expand_as(policy_pred), self.loss_function
+            )
         if self.td_weighted:
             loss = loss * delta
         td.set(k.priority, delta.reshape(*td.shape, -1).mean(-1))
@@ -247,7 +262,7 @@ class MaxMinDDPGLoss(LossModule):
         u = self._act(x, "control")
         d = reverse_gradient(self._act(x, "disturbance"))
         with hold_out_net(self.critic):  # the critic is a fixed landscape for the actors
-            return -combine_members(self._critic_value(x, u, d)).mean()
+            return -combine_members(self._critic_value(x, u, d, policy=True)).mean()
 
     def forward(self, td: TensorDictBase) -> TensorDict:
         loss_value, info = self.loss_value(td)

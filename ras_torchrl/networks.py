@@ -98,12 +98,12 @@ def mlp(in_features: int, out_features: int, hidden: list[int], activation: str,
 
 
 def critic_members(net: nn.Module, z: torch.Tensor, ensemble: int) -> torch.Tensor:
-    """The ``ensemble`` members' values at features ``z [..., k]``, shape ``[..., ensemble]``."""
+    """The ``ensemble`` members' outputs at features ``z [..., k]``, shape ``[..., ensemble, heads]``."""
     if ensemble == 1:
-        return net(z)
+        return net(z).unsqueeze(-2)
     batch = z.shape[:-1]
-    w = net(z.reshape(1, -1, z.shape[-1]).expand(ensemble, -1, -1))  # [n, B, 1]
-    return w.squeeze(-1).T.reshape(*batch, ensemble)
+    w = net(z.reshape(1, -1, z.shape[-1]).expand(ensemble, -1, -1))  # [n, B, heads]
+    return w.transpose(0, 1).reshape(*batch, ensemble, w.shape[-1])
 
 
 def combine_members(w: torch.Tensor) -> torch.Tensor:
@@ -124,13 +124,15 @@ class Actor(nn.Module):
         return self.scale.from_unit(torch.tanh(self.net(self.features(x))))
 
 
-def constant_output(net: nn.Sequential, value: float = 0.0) -> nn.Sequential:
-    """Start the critic at ``W = value`` everywhere (last layer: zero weights, bias ``value``).
+def constant_output(net: nn.Sequential, *values: float) -> nn.Sequential:
+    """Start the critic's outputs at ``values`` everywhere (last layer: zero weights, one bias per
+    output; default 0).
 
     Value iteration from above converges to the greatest fixed point, the right one for the
     margin form of stage H (see :mod:`ras_torchrl.targets`)."""
     nn.init.zeros_(net[-1].weight)
-    nn.init.constant_(net[-1].bias, float(value))
+    with torch.no_grad():
+        net[-1].bias[...] = torch.tensor([float(v) for v in values] or [0.0])
     return net
 
 
@@ -158,7 +160,13 @@ class AsinhScale(nn.Module):
 
 class _Critic(nn.Module):
     """What both critics share: the state features, ``ensemble`` MLP members over them and
-    ``n_extra`` more inputs, starting at ``init_value``, and the output scale."""
+    ``n_extra`` more inputs, starting at ``init_value``, and the output scale.
+
+    With ``asinh_scale > 0`` every member has two heads: the set's value ``W = c sinh(w)``
+    (``forward``) and a plain value for the actors (``policy_value``): the actors need the value's
+    slope away from the boundary, where ``W = c sinh(w)`` multiplies an error in ``w`` by about
+    ``|W| / c``. Without it, one head serves both.
+    """
 
     def __init__(
         self,
@@ -174,12 +182,21 @@ class _Critic(nn.Module):
         self.features = StateFeatures(problem)
         self.ensemble = ensemble
         self.output = AsinhScale(asinh_scale)
-        net = mlp(self.features.out_features + n_extra, 1, hidden, activation, ensemble)
-        self.net = constant_output(net, float(self.output.inverse(torch.tensor(float(init_value)))))
+        init = float(self.output.inverse(torch.tensor(float(init_value))))
+        heads = (init_value, init) if asinh_scale > 0 else (init,)
+        net = mlp(self.features.out_features + n_extra, len(heads), hidden, activation, ensemble)
+        self.net = constant_output(net, *heads)
 
-    def members(self, z: torch.Tensor) -> torch.Tensor:
-        """The members' values at inputs ``z`` (features first), ``[..., ensemble]``."""
-        return self.output(critic_members(self.net, z, self.ensemble))
+    def _inputs(self, *args) -> torch.Tensor:
+        raise NotImplementedError
+
+    def forward(self, *args) -> torch.Tensor:
+        """The set's value, every member: ``[..., ensemble]``."""
+        return self.output(critic_members(self.net, self._inputs(*args), self.ensemble)[..., -1])
+
+    def policy_value(self, *args) -> torch.Tensor:
+        """The value the actors ascend and descend, every member: ``[..., ensemble]``."""
+        return critic_members(self.net, self._inputs(*args), self.ensemble)[..., 0]
 
 
 class QCritic(_Critic):
@@ -190,10 +207,8 @@ class QCritic(_Critic):
         self.u_scale = BoxScale(problem.control_low, problem.control_high)
         self.d_scale = BoxScale(problem.disturbance_low, problem.disturbance_high)
 
-    def forward(self, x, u, d):
-        return self.members(
-            torch.cat((self.features(x), self.u_scale.to_unit(u), self.d_scale.to_unit(d)), dim=-1)
-        )
+    def _inputs(self, x, u, d):
+        return torch.cat((self.features(x), self.u_scale.to_unit(u), self.d_scale.to_unit(d)), dim=-1)
 
 
 class ValueCritic(_Critic):
@@ -202,8 +217,8 @@ class ValueCritic(_Critic):
     def __init__(self, problem: Problem, *args, **kwargs):
         super().__init__(problem, 0, *args, **kwargs)
 
-    def forward(self, x):
-        return self.members(self.features(x))
+    def _inputs(self, x):
+        return self.features(x)
 
 
 def make_control_actor(problem: Problem, hidden: list[int], activation: str) -> TensorDictModule:

@@ -299,8 +299,9 @@ def test_critic_ensemble_value_is_its_lowest_member():
 
 @pytest.mark.parametrize("critic", ["q", "value"])
 def test_asinh_critic_keeps_the_sign_and_regresses_in_asinh_space(critic, tmp_path):
-    """``network.asinh_scale = c``: the critic outputs ``W = c sinh(w)`` and starts at its initial
-    value; the loss is the distance between ``asinh(W / c)`` and ``asinh(y / c)``."""
+    """``network.asinh_scale = c``: the set's head outputs ``W = c sinh(w)`` and starts at its
+    initial value; its loss is the distance between ``asinh(W / c)`` and ``asinh(y / c)``, plus the
+    plain head's own regression; the actors ascend the plain head."""
     torch.manual_seed(0)
     p = get_problem("double_integrator")
     c = 0.01
@@ -320,8 +321,15 @@ def test_asinh_critic_keeps_the_sign_and_regresses_in_asinh_space(critic, tmp_pa
     td = batch(p, x, x_next=p.step(x, torch.zeros(256, 1), torch.zeros(256, 1)))
     value, info = loss.loss_value(td)
     with torch.no_grad():
-        expected = (torch.asinh(loss.value(td) / c) - torch.asinh(loss.target(td)[:, None] / c)).pow(2).mean()
-    torch.testing.assert_close(value, expected)
+        set_loss = (torch.asinh(loss.value(td) / c) - torch.asinh(loss.target(td)[:, None] / c)).pow(2)
+        policy_loss = (loss.value(td, policy=True) - loss.target(td, policy=True)[:, None]).pow(2)
+        torch.testing.assert_close(value, (set_loss + policy_loss).mean())
+        assert not torch.allclose(loss.value(td, policy=True), loss.value(td))  # two heads
+        # the actors ascend the plain head, not the set's
+        x_ = td["control", "observation"]
+        u, d = nets.control_policy(x_), nets.disturbance_policy(x_)
+        args = (p.step(x_, u, d),) if critic == "value" else (x_, u, d)
+        torch.testing.assert_close(loss.loss_actor(td), -nets.critic.module.policy_value(*args).mean())
     # the config travels with the checkpoint; an older one without the key loads as c = 0
     assert StageNetworks.normalise({"critic": critic, **NET})["asinh_scale"] == 0.0
     again = StageNetworks.from_checkpoint(p, {"network_config": nets.config, "networks": nets.state_dict()})
