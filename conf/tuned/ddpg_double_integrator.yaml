@@ -1,9 +1,10 @@
 # @package _global_
-# Double integrator, CPU default (stage=all within 10 minutes on 2 cores; see README). Here every
+# Double integrator, CPU default (stage=all in 13 minutes on 2 cores; see README). Here every
 # state outside the RAS set fails, so the paper's discounted V has no plateau at 0 and learns best.
-# A critic in asinh space for stage V (stages.V.network.asinh_scale=0.01, 12k updates) got the RAS
-# IoU to 0.974 on seed 0, but on seed 1 its best set (0.968) came with a pi_RAS that failed 57 % of
-# its starts: off (README, "Critic in asinh space").
+# Stage V's critic has two heads (algo.network.asinh_scale): the set's value learned as
+# asinh(V / 0.01), and a plain value for the actors. From the same stage-H checkpoint, 12k updates:
+# RAS IoU 0.976 / 0.985 on seeds 0 / 1 (the plain critic: 0.909 at 6k, 0.944 at best in 12k), and
+# pi_RAS 0.990 / 0.979 under the strongest adversary (README, "Critic in asinh space").
 algo:
   reach_margin_form: false
   network:
@@ -11,5 +12,5 @@ algo:
     critic_hidden: [128, 128, 128]
   stages:
     H: {updates: 6000, tau: 0.02}
-    V: {updates: 6000, tau: 0.05}
+    V: {updates: 12000, tau: 0.05, network: {asinh_scale: 0.01}}
     RA: {updates: 5000, tau: 0.05}
