@@ -7,7 +7,8 @@
   With ``ensemble = n > 1`` the critic holds ``n`` independent members, outputs all of them
   (``[..., n]``), and the stage's value is their minimum (:func:`combine_members`): a state is
   claimed only where every member agrees (twin critics for ``n = 2``). With ``asinh_scale = c > 0``
-  it learns ``asinh(W / c)`` and outputs ``W`` (:class:`AsinhScale`).
+  each member has two heads: the set's value, learned as ``asinh(W / c)`` and output as ``W``
+  (:class:`AsinhScale`), and a plain value for the actors (``policy_value``).
 
 Every network sees the state through :class:`StateFeatures`: coordinates scaled by the
 problem's sampling box to about [-1, 1], angles as (cos, sin).
