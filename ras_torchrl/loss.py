@@ -176,78 +176,91 @@ class MaxMinDDPGLoss(LossModule):
         noise = (torch.randn_like(a) * self.target_noise).clamp(-clip, clip)
         return torch.clamp(a + noise * half, low, high)
 
-    def _critic_value(self, x, u, d, target: bool = False, policy: bool = False) -> torch.Tensor:
-        """``Q(x, u, d)``, or ``V(f(x, u, d))`` (``V(x)`` where ``u`` is ``None``); every ensemble
-        member, ``[B, n]``; ``policy``: the actors' head of a two-head critic."""
+    def _critic_heads(self, x, u, d, target: bool = False) -> torch.Tensor:
+        """``Q(x, u, d)``, or ``V(f(x, u, d))`` (``V(x)`` where ``u`` is ``None``): every ensemble
+        member's heads from one pass, ``[B, members, heads]`` (the last head is the set's value;
+        a two-head critic's first is the actors')."""
         if self.critic_type == "value" and u is not None:
             x = self.problem.step(x, u, d)
         args = (x, u, d) if self.critic_type == "q" else (x,)
-        module = self.critic.module.policy_value if policy and self.policy_head else self.critic.module
         if not target:
-            return module(*args)
+            return self.critic.module.heads(*args)
         with self.target_critic_params.to_module(self.critic):
-            return module(*args)
+            return self.critic.module.heads(*args)
+
+    @staticmethod
+    def _head(policy: bool) -> int:
+        """The index of the actors' head (``policy``) or of the set's value, on the heads dim."""
+        return 0 if policy else -1
 
     def _target_step(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The target actors' actions at ``x``."""
         return self._act(x, "control", target=True), self._act(x, "disturbance", target=True)
 
-    def _bootstrap(self, x: torch.Tensor, policy: bool = False) -> torch.Tensor:
+    def _bootstrap(self, x: torch.Tensor) -> torch.Tensor:
         """``W'(f(x, pi_u'(x), pi_d'(x)))`` (``critic="value"``), or ``Q'(x, pi_u'(x), pi_d'(x))``
-        at the next state ``x`` (``critic="q"``), shape ``[B, 1]``."""
-        value = self._critic_value(x, *self._target_step(x), target=True, policy=policy)
-        return combine_members(value).squeeze(-1)
+        at the next state ``x`` (``critic="q"``), every head: ``[B, heads]``."""
+        value = self._critic_heads(x, *self._target_step(x), target=True)
+        return combine_members(value.transpose(-1, -2)).squeeze(-1)  # the lowest member, per head
+
+    def _next_values(self, td: TensorDictBase) -> torch.Tensor:
+        if self.critic_type == "q":
+            return self._bootstrap(td.get(("next", *_tuple(self.tensor_keys.observation))))
+        return self._bootstrap(td.get(self.tensor_keys.observation))
 
     def next_value(self, td: TensorDictBase, policy: bool = False) -> torch.Tensor:
-        """Target-network estimate of ``max_u min_d W(f(x, u, d))``, shape ``[B, 1]``."""
-        if self.critic_type == "q":
-            return self._bootstrap(td.get(("next", *_tuple(self.tensor_keys.observation))), policy)
-        return self._bootstrap(td.get(self.tensor_keys.observation), policy)
+        """Target-network estimate of ``max_u min_d W(f(x, u, d))``, shape ``[B, 1]``
+        (``policy``: of the actors' head of a two-head critic)."""
+        return self._next_values(td)[..., self._head(policy)]
 
-    def target(self, td: TensorDictBase, policy: bool = False) -> torch.Tensor:
-        """The stage's Bellman target at the batch, ``[B, 1]``: ``target_steps`` backups along the
-        target actors' path through ``f`` (one with ``critic="q"``), bootstrapped from the target
-        critic (``policy``: from the actors' head of a two-head critic)."""
+    def targets(self, td: TensorDictBase) -> torch.Tensor:
+        """The stage's Bellman target at the batch for every head, ``[B, 1, heads]``:
+        ``target_steps`` backups along the target actors' path through ``f`` (one with
+        ``critic="q"``), bootstrapped from the target critic. One pass serves both heads of a
+        two-head critic: they share the path and the target critic's forward."""
         k = self.tensor_keys
         x = td.get(k.observation)
         backups = [self.rule(x, td.get(k.target_margin), td.get(k.safety_margin))]
         for _ in range(1, self.target_steps):
             x = self.problem.step(x, *self._target_step(x))
             backups.append(self.rule(x, self.problem.target_margin(x), self.problem.safety_margin(x)))
-        value = self.next_value(td, policy) if self.target_steps == 1 else self._bootstrap(x, policy)
+        value = self._next_values(td) if self.target_steps == 1 else self._bootstrap(x)
         for avoid, reach in reversed(backups):
-            value = bellman_target(avoid, reach, value, self.gamma, self.rule.undiscounted)
+            value = bellman_target(avoid[..., None], reach[..., None], value, self.gamma, self.rule.undiscounted)
         return value
 
-    def value(self, td: TensorDictBase, policy: bool = False) -> torch.Tensor:
-        """The online critic's members at the batch, ``[B, n]``: ``Q(x, u, d)`` of the stored
-        actions, or ``V(x)`` (``policy``: the actors' head of a two-head critic)."""
+    def target(self, td: TensorDictBase, policy: bool = False) -> torch.Tensor:
+        """The set's target ``[B, 1]`` (``policy``: the actors' head's), see :meth:`targets`."""
+        return self.targets(td)[..., self._head(policy)]
+
+    def values(self, td: TensorDictBase) -> torch.Tensor:
+        """The online critic at the batch, ``[B, 1, members, heads]``: ``Q(x, u, d)`` of the stored
+        actions, or ``V(x)``."""
         k = self.tensor_keys
         x = td.get(k.observation)
         if self.critic_type == "q":
-            return self._critic_value(
-                x, td.get(k.control_action), td.get(k.disturbance_action), policy=policy
-            )
-        return self._critic_value(x, None, None, policy=policy)
+            return self._critic_heads(x, td.get(k.control_action), td.get(k.disturbance_action))
+        return self._critic_heads(x, None, None)
+
+    def value(self, td: TensorDictBase, policy: bool = False) -> torch.Tensor:
+        """The online critic's members, ``[B, 1, members]`` (``policy``: the actors' head)."""
+        return self.values(td)[..., self._head(policy)]
 
     # ----------------------------------------------------------------- losses
     def loss_value(self, td: TensorDictBase) -> tuple[torch.Tensor, dict]:
-        """The critic's regression on the stage's Bellman target (written back: ``|TD error|``)."""
+        """The critic's regression on the stage's Bellman target (written back: ``|TD error|``);
+        a two-head critic's actors' head regresses on its own target, in ``W``."""
         k = self.tensor_keys
         with torch.no_grad():
-            target = self.target(td)
-        pred = self.value(td)  # [*B, members]
-        target = target.unsqueeze(-1).expand_as(pred)
+            targets = self.targets(td)
+        preds = self.values(td)  # [*B, members, heads]
+        targets = targets.unsqueeze(-2).expand_as(preds)
+        pred, target = preds[..., -1], targets[..., -1]
         w_pred, w_target = self.regression_space(pred), self.regression_space(target)
         loss = distance_loss(w_pred, w_target, self.loss_function)
         delta = (w_pred - w_target).detach().abs()
-        if self.policy_head:  # the actors' head regresses on its own target, in W
-            with torch.no_grad():
-                policy_target = self.target(td, policy=True)
-            policy_pred = self.value(td, policy=True)
-            loss = loss + distance_loss(
-                policy_pred, policy_target.unsqueeze(-1).expand_as(policy_pred), self.loss_function
-            )
+        if self.policy_head:
+            loss = loss + distance_loss(preds[..., 0], targets[..., 0], self.loss_function)
         if self.td_weighted:
             loss = loss * delta
         td.set(k.priority, delta.reshape(*td.shape, -1).mean(-1))
@@ -262,7 +275,7 @@ class MaxMinDDPGLoss(LossModule):
         u = self._act(x, "control")
         d = reverse_gradient(self._act(x, "disturbance"))
         with hold_out_net(self.critic):  # the critic is a fixed landscape for the actors
-            return -combine_members(self._critic_value(x, u, d, policy=True)).mean()
+            return -combine_members(self._critic_heads(x, u, d)[..., self._head(True)]).mean()
 
     def forward(self, td: TensorDictBase) -> TensorDict:
         loss_value, info = self.loss_value(td)

@@ -191,13 +191,21 @@ class _Critic(nn.Module):
     def _inputs(self, *args) -> torch.Tensor:
         raise NotImplementedError
 
+    def heads(self, *args) -> torch.Tensor:
+        """Every member's heads from one pass, ``[..., ensemble, heads]``: ``(policy_value, W)``
+        with two heads, ``W`` with one (the last head is always the set's value)."""
+        w = critic_members(self.net, self._inputs(*args), self.ensemble)
+        if w.shape[-1] == 1:
+            return self.output(w)
+        return torch.stack((w[..., 0], self.output(w[..., 1])), dim=-1)
+
     def forward(self, *args) -> torch.Tensor:
         """The set's value, every member: ``[..., ensemble]``."""
-        return self.output(critic_members(self.net, self._inputs(*args), self.ensemble)[..., -1])
+        return self.heads(*args)[..., -1]
 
     def policy_value(self, *args) -> torch.Tensor:
         """The value the actors ascend and descend, every member: ``[..., ensemble]``."""
-        return critic_members(self.net, self._inputs(*args), self.ensemble)[..., 0]
+        return self.heads(*args)[..., 0]
 
 
 class QCritic(_Critic):

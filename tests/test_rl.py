@@ -196,7 +196,7 @@ def test_actor_loss_makes_control_ascend_and_disturbance_descend(critic):
     loss = MaxMinDDPGLoss(nets.control, nets.disturbance, nets.critic, TargetRule("H"), p, critic, 0.95)
     x = p.sample(512, generator=torch.Generator().manual_seed(2))
     td = batch(p, x)
-    value = lambda u, d: loss._critic_value(x, u, d).mean().item()  # noqa: E731
+    value = lambda u, d: loss._critic_heads(x, u, d).mean().item()  # noqa: E731
     with torch.no_grad():
         u0, d0 = nets.control_policy(x), nets.disturbance_policy(x)
         before_u, before_d = value(u0, d0), value(u0, d0)
