@@ -220,7 +220,7 @@ def _fit_disturbance(
     updates = 0
     try:
         for data in collector:
-            buffer.extend(transitions(data))
+            buffer.extend(transitions(data, rule.h_value))
             if len(buffer) < col.init_random_frames:
                 continue
             for _ in range(int(col.updates_per_batch)):

@@ -25,6 +25,9 @@ TRANSITION_KEYS = (
     ("control", "info", "safety_margin"),
     ("next", "control", "observation"),
 )
+#: stage V: the frozen stage-H value ``H(x)`` of each stored state, labelled once when it enters the
+#: buffer (:func:`transitions`), so the loss does not run the stage-H network on every sample
+H_VALUE = ("control", "info", "h_value")
 
 
 class TargetMixSampler:
@@ -144,6 +147,11 @@ def make_replay_buffer(
     )
 
 
-def transitions(data: TensorDictBase) -> TensorDictBase:
-    """Flatten a collector batch ``[num_envs, T]`` into transitions holding ``TRANSITION_KEYS``."""
-    return data.select(*TRANSITION_KEYS).reshape(-1)
+def transitions(data: TensorDictBase, h_value: torch.nn.Module | None = None) -> TensorDictBase:
+    """Flatten a collector batch ``[num_envs, T]`` into transitions holding ``TRANSITION_KEYS``;
+    with the frozen stage-H value ``h_value`` (stage V), also each state's ``H(x)`` at ``H_VALUE``."""
+    frames = data.select(*TRANSITION_KEYS).reshape(-1)
+    if h_value is not None:
+        with torch.no_grad():
+            frames.set(H_VALUE, h_value(frames.get(TRANSITION_KEYS[0])).squeeze(-1))
+    return frames

@@ -87,6 +87,7 @@ class MaxMinDDPGLoss(LossModule):
         disturbance_action: NestedKey = ("disturbance", "action")
         target_margin: NestedKey = ("control", "info", "target_margin")
         safety_margin: NestedKey = ("control", "info", "safety_margin")
+        h_value: NestedKey = ("control", "info", "h_value")  # stage V, optional: H(x) labelled in the buffer
         priority: NestedKey = "td_error"
         priority_weight: NestedKey = "priority_weight"
 
@@ -220,13 +221,15 @@ class MaxMinDDPGLoss(LossModule):
         two-head critic: they share the path and the target critic's forward."""
         k = self.tensor_keys
         x = td.get(k.observation)
-        backups = [self.rule(x, td.get(k.target_margin), td.get(k.safety_margin))]
+        backups = [self.rule(x, td.get(k.target_margin), td.get(k.safety_margin), td.get(k.h_value, None))]
         for _ in range(1, self.target_steps):
             x = self.problem.step(x, *self._target_step(x))
             backups.append(self.rule(x, self.problem.target_margin(x), self.problem.safety_margin(x)))
         value = self._next_values(td) if self.target_steps == 1 else self._bootstrap(x)
         for avoid, reach in reversed(backups):
-            value = bellman_target(avoid[..., None], reach[..., None], value, self.gamma, self.rule.undiscounted)
+            value = bellman_target(
+                avoid[..., None], reach[..., None], value, self.gamma, self.rule.undiscounted
+            )
         return value
 
     def target(self, td: TensorDictBase, policy: bool = False) -> torch.Tensor:

@@ -96,13 +96,17 @@ class TargetRule(nn.Module):
             return float(problem.gbar(x).max())
         return float(torch.minimum(problem.safety_margin(x), problem.target_margin(x)).min())
 
-    def forward(self, x: torch.Tensor, g: torch.Tensor, l: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(
+        self, x: torch.Tensor, g: torch.Tensor, l: torch.Tensor, h: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """``(avoid, reach)`` at states ``x`` with target margins ``g`` and safety margins ``l``
-        (``g``, ``l``: ``x.shape[:-1]``)."""
+        (``g``, ``l``: ``x.shape[:-1]``); stage V: ``h``, the stage-H value at ``x`` if it is
+        known already (labelled in the replay buffer), else ``h_value(x)``."""
         if self.stage == "H":
             return torch.minimum(g, l), torch.full_like(g, -torch.inf)
         if self.stage == "RA":
             return l, scale_reach(g, self.reach_scale)
-        with torch.no_grad():
-            h = self.h_value(x).squeeze(-1)
+        if h is None:
+            with torch.no_grad():
+                h = self.h_value(x).squeeze(-1)
         return l, scale_reach(transform_hg(h, g, self.hg_threshold), self.reach_scale)

@@ -382,7 +382,7 @@ class StageTrainer:
         try:
             if not run_updates(due):  # an exact resume first finishes the restored batch
                 for data in collector:
-                    self.buffer.extend(transitions(data))
+                    self.buffer.extend(transitions(data, self.loss.rule.h_value))
                     self.frames += data.numel()
                     self.batch_updates = 0
                     if len(self.buffer) < self.cfg.collector.init_random_frames:

@@ -14,6 +14,7 @@ from ras_torchrl.checkpoint import (
     save_checkpoint,
     stage_checkpoint_path,
 )
+from ras_torchrl.data import H_VALUE, transitions
 from ras_torchrl.loss import MaxMinDDPGLoss, reverse_gradient
 from ras_torchrl.networks import StageNetworks
 from ras_torchrl.policy import SwitchingPolicy
@@ -133,6 +134,38 @@ def test_hg_sign_convention():
     torch.testing.assert_close(hg, torch.tensor([0.3, 0.2, -0.02, -0.5, -0.1, 0.9]))
     assert ((hg > 0) == ((h >= -0.01) & (g > 0))).all()
     assert (transform_hg(h, g)[h < 0] < 0).all()  # default threshold 0: outside AS, H_g = H < 0
+
+
+def test_stage_v_labels_h_in_the_buffer_and_its_targets_use_the_label():
+    """Stage V's transitions carry each state's stage-H value (``H_VALUE``, labelled once when they
+    enter the buffer); the loss's targets from the label are those from running stage H itself,
+    and with the label the stage-H network is not called again."""
+    torch.manual_seed(0)
+    p = get_problem("double_integrator")
+    calls = []
+
+    def kernel(x):  # |x1| <= 0.6 is the kernel: H_g = g there, H < 0 elsewhere
+        calls.append(len(x))
+        return 0.6 - x[..., 0].abs()
+
+    h = Const(kernel)
+    x = p.sample(256, generator=torch.Generator().manual_seed(4))
+    data = batch(p, x).reshape(16, 16)  # a collector batch [num_envs, T]
+    frames = transitions(data, h)
+    assert calls == [256] and frames.shape == (256,)
+    torch.testing.assert_close(frames.get(H_VALUE), (0.6 - x[:, :1].abs()))
+    assert H_VALUE not in transitions(data).keys(True)  # stages H and RA: no label
+    nets = StageNetworks(p, {"critic": "value", **NET})
+    nn.init.normal_(nets.critic.module.net[-1].weight)
+    loss = MaxMinDDPGLoss(nets.control, nets.disturbance, nets.critic, TargetRule("V", h), p, "value")
+    with torch.no_grad():
+        labelled = loss.target(frames)
+        assert calls == [256]  # the label served: no stage-H forward
+        unlabelled = loss.target(frames.exclude(H_VALUE))
+    assert calls == [256, 256]
+    torch.testing.assert_close(labelled, unlabelled)
+    _, reach = loss.rule(*margins(frames))
+    assert (reach > 0).any() and (reach < 0).any()  # both sides of the kernel are in the batch
 
 
 @pytest.mark.parametrize("critic", ["q", "value"])
