@@ -43,6 +43,7 @@ from torchrl.objectives.utils import distance_loss, hold_out_net
 
 from envs import Problem
 
+from .data import H_VALUE
 from .networks import combine_members
 from .targets import TargetRule, bellman_target
 
@@ -87,7 +88,7 @@ class MaxMinDDPGLoss(LossModule):
         disturbance_action: NestedKey = ("disturbance", "action")
         target_margin: NestedKey = ("control", "info", "target_margin")
         safety_margin: NestedKey = ("control", "info", "safety_margin")
-        h_value: NestedKey = ("control", "info", "h_value")  # stage V, optional: H(x) labelled in the buffer
+        h_value: NestedKey = H_VALUE  # stage V, optional: H(x) labelled in the buffer
         priority: NestedKey = "td_error"
         priority_weight: NestedKey = "priority_weight"
 
