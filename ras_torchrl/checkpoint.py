@@ -52,8 +52,17 @@ def write_json(path: Path, data: dict) -> None:
     atomic_write(path, lambda f: json.dump(data, f, indent=2, sort_keys=True), mode="w")
 
 
-def load_checkpoint(path: Path, problem_name: str | None = None, stage: str | None = None) -> dict:
-    """Load a checkpoint, checking that it is for ``problem_name`` and ``stage`` when given."""
+def _plain(value):
+    """Tuples as lists, so constants compare alike before and after a ``torch.save`` round trip."""
+    return json.loads(json.dumps(value, default=repr))
+
+
+def load_checkpoint(path: Path, problem=None, stage: str | None = None) -> dict:
+    """Load a checkpoint, checking that it is for ``problem`` and ``stage`` when given.
+
+    ``problem``: a problem name, or a :class:`envs.Problem`, whose constants (``env.overrides``)
+    must then equal the ones the checkpoint was trained with.
+    """
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint not found: {path}")
@@ -64,10 +73,21 @@ def load_checkpoint(path: Path, problem_name: str | None = None, stage: str | No
     if not isinstance(ckpt, dict) or ckpt.get("format_version") != FORMAT_VERSION:
         raise CheckpointError(f"{path} is not a ras_torchrl checkpoint (format {FORMAT_VERSION})")
     found = ckpt["problem"]["name"]
-    if problem_name is not None and found != problem_name:
-        raise CheckpointError(f"{path} is a checkpoint of problem {found!r}, not {problem_name!r}")
+    name = problem if problem is None or isinstance(problem, str) else problem.name
+    if name is not None and found != name:
+        raise CheckpointError(f"{path} is a checkpoint of problem {found!r}, not {name!r}")
     if stage is not None and ckpt["stage"] != stage:
         raise CheckpointError(f"{path} is a stage-{ckpt['stage']} checkpoint, expected stage {stage}")
+    if problem is not None and not isinstance(problem, str):
+        trained, configured = _plain(ckpt["problem"]), _plain(problem.describe())
+        # constants a newer problem class added are not in older checkpoints: compare the shared ones
+        differ = sorted(k for k in trained.keys() & configured.keys() if trained[k] != configured[k])
+        if differ:
+            pairs = ", ".join(f"{k}={trained[k]} (configured: {configured[k]})" for k in differ)
+            raise CheckpointError(
+                f"{path} was trained on {found} with {pairs}; set env.overrides to match, "
+                "or train this stage for the configured problem"
+            )
     return ckpt
 
 
@@ -104,5 +124,5 @@ def load_stage(problem, where, stage: str, device="cpu"):
     from .networks import StageNetworks
 
     path = resolve_stage_checkpoint(where, stage)
-    ckpt = load_checkpoint(path, problem.name, stage)
+    ckpt = load_checkpoint(path, problem, stage)
     return StageNetworks.from_checkpoint(problem, ckpt).to(device), {**ckpt, "path": str(path)}

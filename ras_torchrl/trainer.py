@@ -150,7 +150,11 @@ class StageTrainer:
         self.batch_updates = 0  # updates done on the collector's latest batch
         self._resumed: dict | None = None  # RNG and collector state, applied once the collector exists
         if resume and stage_checkpoint_path(self.run_dir, stage).is_file():
-            self._restore(load_checkpoint(stage_checkpoint_path(self.run_dir, stage), problem.name, stage))
+            self._restore(load_checkpoint(stage_checkpoint_path(self.run_dir, stage), problem, stage))
+        elif resume:
+            log.info(
+                "stage %s: no checkpoint of it to resume in %s; it starts from update 0", stage, self.run_dir
+            )
 
     # ----------------------------------------------------------------- checkpoints
     def _payload(self) -> dict:

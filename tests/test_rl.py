@@ -1,5 +1,7 @@
 """Max-min DDPG pieces on hand-made batches: targets, H_g, loss directions, the switch, checkpoints."""
 
+import re
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -305,6 +307,10 @@ def test_checkpoint_roundtrip_and_errors(tmp_path):
         load_checkpoint(path, "vtol")
     with pytest.raises(CheckpointError, match="expected stage V"):
         load_checkpoint(path, "harvester", "V")
+    # a problem, not just its name: its constants must be the trained ones
+    assert load_checkpoint(path, get_problem("harvester"), "H")["stage"] == "H"
+    with pytest.raises(CheckpointError, match=re.escape("with d_max=1.0 (configured: 0.5)")):
+        load_checkpoint(path, get_problem("harvester", d_max=0.5), "H")
     with pytest.raises(CheckpointError, match="not found"):
         load_checkpoint(tmp_path / "nope.pt")
     bad = tmp_path / "bad.pt"
