@@ -20,6 +20,9 @@ defaults:
 # which stages to run (algo=ddpg): H | V | RA | all (H, V, RA, eval, export) | eval | export
 stage: all
 seed: 0
+# set by the presets made for one problem (experiment=vtol_fast, paper_vtol, paper_harvester):
+# a run that picks another env= with them is refused
+preset_env: null
 device: cpu  # or cuda
 # torch intra-op threads (null: torch's default, one per core); use 1 per process in parallel sweeps
 threads: null
@@ -86,3 +89,23 @@ hydra:
     subdir: ${hydra.job.num}  # the overrides of each job are in <subdir>/.hydra/overrides.yaml
   job:
     chdir: false
+    name: ras_torchrl  # the run directory's log: ras_torchrl.log
+  help:
+    app_name: ras_torchrl
+    template: |
+      ras_torchrl: robust Reach-Avoid-Stay control with deep RL (README.md has the full guide).
+
+      Usage:  python -m ras_torchrl [key=value ...]        (or: ras-torchrl [key=value ...])
+        stage=all env=harvester          H, V, RA, the evaluation (Claims 2, 3) and the export
+        stage=H | V | RA | eval | export one step; V, eval and export read H (and V) from the run
+                                         directory or from h_checkpoint= / v_checkpoint= / ra_checkpoint=
+        experiment=quick env=vtol        a smoke run of every stage in about a minute
+        algo=tabular env=double_integrator   the exact grid solution (2-D / 3-D problems)
+        hydra.run.dir=<dir> resume=true  continue an interrupted run
+        -m seed=0,1,2                    a sweep, one run directory each (hydra/launcher=joblib|local|slurm)
+
+      Config groups (pick one with group=option; tuned/ follows algo and env by itself):
+      $APP_CONFIG_GROUPS
+      Print the composed configuration, with every key and default, without running anything:
+        python -m ras_torchrl --cfg job [key=value ...]
+      Hydra's own options (launchers, sweepers, run directory): python -m ras_torchrl --hydra-help

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import importlib.util
 import math
 import os
 import re
@@ -243,6 +244,14 @@ def register_problem(cls: type[Problem] | None = None, *, replace: bool = False)
     return cls
 
 
+def _problem_classes(module) -> list[str]:
+    return sorted(
+        k
+        for k, v in vars(module).items()
+        if isinstance(v, type) and issubclass(v, Problem) and v is not Problem
+    )
+
+
 def load_problem_class(spec: str) -> type[Problem]:
     """The class of ``spec`` = ``"module:Class"`` (or ``"module.Class"``), the module imported from
     the current directory or ``PYTHONPATH``."""
@@ -275,18 +284,18 @@ def load_problem_class(spec: str) -> type[Problem]:
             f"env.problem={spec}: importing {module_name!r} raised {type(exc).__name__}: {exc}"
         ) from exc
     cls = getattr(module, class_name, None)
+    if cls is None and not sep and importlib.util.find_spec(spec) is not None:
+        cls = importlib.import_module(spec)  # "package.module" without its class: said below
     if cls is None:
-        found = sorted(
-            k
-            for k, v in vars(module).items()
-            if isinstance(v, type) and issubclass(v, Problem) and v is not Problem
-        )
         raise ProblemError(
             f"env.problem={spec}: module {module_name!r} ({getattr(module, '__file__', '?')}) has no "
-            f"{class_name!r}; problem classes in it: {', '.join(found) or 'none'}"
+            f"{class_name!r}; problem classes in it: {', '.join(_problem_classes(module)) or 'none'}"
         )
     if isinstance(cls, type(sys)):
-        raise ProblemError(f"env.problem={spec} names a module; add the class: {cls.__name__}:<Class>")
+        raise ProblemError(
+            f"env.problem={spec} names a module; add the class: env.problem={cls.__name__}:<Class> "
+            f"(problem classes in it: {', '.join(_problem_classes(cls)) or 'none'})"
+        )
     if not isinstance(cls, type) or not issubclass(cls, Problem):
         raise ProblemError(f"env.problem={spec}: {class_name} is not a subclass of envs.Problem")
     return cls

@@ -46,28 +46,51 @@ def config_name(cfg: DictConfig, run_dir: Path) -> str:
     return "config.yaml"
 
 
+def save_config(cfg: DictConfig, run_dir: Path) -> None:
+    """The run's resolved config in the run directory (once it has passed every check)."""
+    OmegaConf.save(cfg, run_dir / config_name(cfg, run_dir), resolve=True)
+
+
+def check_preset(cfg: DictConfig) -> None:
+    """A preset made for one problem (``preset_env``) with another ``env=`` is refused: Hydra would
+    keep the command line's env and the preset's budgets without a word."""
+    if cfg.get("preset_env") and cfg.preset_env != cfg.env.name:
+        preset = HydraConfig.get().runtime.choices.get("experiment")
+        raise ValueError(
+            f"experiment={preset} is a preset for env={cfg.preset_env}, not env={cfg.env.name}: "
+            f"drop env={cfg.env.name}, or the preset"
+        )
+
+
 @hydra.main(config_path=str(CONFIG_DIR), config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> float | None:
     """Run one configuration; returns its objective for Hydra's sweepers (``pipeline.objective``:
     the stage's best set-quality score; ``None`` for ``algo=tabular`` and ``stage=export``)."""
     run_dir = Path(HydraConfig.get().runtime.output_dir)
-    if cfg.get("threads"):
-        torch.set_num_threads(int(cfg.threads))
+    check_preset(cfg)
+    if cfg.get("threads") is not None:
+        if isinstance(cfg.threads, bool) or not isinstance(cfg.threads, int) or cfg.threads < 1:
+            raise ValueError(
+                f"threads must be a positive integer or null (torch's default), got {cfg.threads!r}"
+            )
+        torch.set_num_threads(cfg.threads)
     # a registered problem, or env.problem=<module>:<Class> (env=custom), checked before any work
     problem = envs.problem_from_config(
         cfg.env.name, cfg.env.get("problem"), OmegaConf.to_container(cfg.env.overrides, resolve=True)
     )
     resolve_slice(cfg, problem)
-    OmegaConf.save(cfg, run_dir / config_name(cfg, run_dir), resolve=True)
     if cfg.algo.name == "tabular":
         from ras_torchrl.tabular.run import run
 
+        save_config(cfg, run_dir)
         run(problem, cfg.algo, run_dir, cfg.env.get("slice"))
         result = None
     elif cfg.algo.name == "ddpg":
         from ras_torchrl.pipeline import Pipeline, objective
 
-        result = objective(cfg.stage, Pipeline(cfg, problem, run_dir).run())
+        pipeline = Pipeline(cfg, problem, run_dir)  # checks the config and the run directory first
+        save_config(cfg, run_dir)
+        result = objective(cfg.stage, pipeline.run())
     else:
         raise ValueError(f"unknown algo {cfg.algo.name!r}; valid: ddpg, tabular")
     log.info("run directory: %s", run_dir)

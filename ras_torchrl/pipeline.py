@@ -18,7 +18,13 @@ from omegaconf import DictConfig, OmegaConf
 from envs import Problem
 
 from .adversaries import BestResponseSettings, GradientSettings, check_adversaries
-from .checkpoint import CheckpointError, load_stage, resolve_stage_checkpoint, write_json
+from .checkpoint import (
+    CheckpointError,
+    load_stage,
+    resolve_stage_checkpoint,
+    stage_checkpoint_path,
+    write_json,
+)
 from .data import prioritized_replay_available
 from .evaluate import SetEvaluator, evaluate_claims
 from .export import check_formats, export_policy
@@ -41,6 +47,8 @@ PLANS = {
     "eval": ["eval"],
     "export": ["export"],
 }
+#: the steps of a plan that train (and checkpoint) a stage
+TRAINED = ("H", "V", "RA")
 #: the finished stages a step of a plan needs (from this run, an earlier step, or *_checkpoint=)
 NEEDS = {"V": ("H",), "eval": ("H", "V"), "export": ("H", "V")}
 #: the metric a run returns to Hydra per stage, the objective of sweepers (hydra/sweeper=ras_optuna)
@@ -101,9 +109,12 @@ def validate(cfg: DictConfig) -> None:
             raise ValueError(f"{where}.ensemble must be >= 1, got {net['ensemble']}")
         if net.get("asinh_scale", 0.0) < 0:
             raise ValueError(f"{where}.asinh_scale must be >= 0, got {net['asinh_scale']}")
-        if s.updates < 1 or s.episode_steps < 1 or not 0 <= s.target_fraction <= 1:
+        for key in ("updates", "episode_steps"):
+            if s[key] < 1:
+                raise ValueError(f"algo.stages.{stage}.{key} must be >= 1, got {s[key]}")
+        if not 0 <= s.target_fraction <= 1:
             raise ValueError(
-                f"algo.stages.{stage}: need updates >= 1, episode_steps >= 1, target_fraction in [0, 1]"
+                f"algo.stages.{stage}.target_fraction must be in [0, 1], got {s.target_fraction}"
             )
         for key in ("gamma", "gamma_start"):
             if s.get(key) is not None and not 0.0 < s[key] < 1.0:
@@ -111,13 +122,19 @@ def validate(cfg: DictConfig) -> None:
         if not 0.0 < s.tau <= 1.0:
             raise ValueError(f"algo.stages.{stage}.tau must be in (0, 1], got {s.tau}")
         if not 1 <= s.batch_size <= algo.replay_buffer.size:
-            raise ValueError(f"algo.stages.{stage}.batch_size must be in [1, replay_buffer.size]")
+            raise ValueError(
+                f"algo.stages.{stage}.batch_size must be in [1, algo.replay_buffer.size], got {s.batch_size}"
+            )
     validate_eval(cfg.eval)
     check_formats(cfg.export.formats)
     if cfg.export.check_states < 2 or not cfg.export.tolerance > 0:
         raise ValueError("export.check_states must be >= 2 and export.tolerance > 0")
     if cfg.logger.name == "wandb" and cfg.logger.mode not in WANDB_MODES:
         raise ValueError(f"logger.mode must be one of {WANDB_MODES}, got {cfg.logger.mode!r}")
+    try:
+        torch.device(cfg.device)
+    except (RuntimeError, TypeError):
+        raise ValueError(f"device must be cpu, cuda or cuda:<index>, got {cfg.device!r}") from None
     if str(cfg.device).startswith("cuda") and not torch.cuda.is_available():
         raise ValueError("device=cuda requested but CUDA is not available; use device=cpu")
 
@@ -160,6 +177,35 @@ class Pipeline:
         self.metrics_path = self.run_dir / "metrics.json"
         self.metrics = json.loads(self.metrics_path.read_text()) if self.metrics_path.is_file() else {}
         self._reference = None
+        self.preflight()
+
+    def preflight(self) -> None:
+        """Before any work: every finished stage the plan needs can be found, and nothing is lost (a
+        stage whose checkpoints the run directory holds is continued with ``resume=true``, never
+        retrained over; ``resume=true`` needs something to continue)."""
+        steps = PLANS[self.cfg.stage]
+        for i, step in enumerate(steps):  # what no earlier step of the plan trains must exist now
+            for need in NEEDS.get(step, ()):
+                if need not in steps[:i]:
+                    self._load(need, f"stage {step}", only_check=True)
+        if "eval" in steps and "RA" not in steps and self.cfg.get("ra_checkpoint"):
+            self._load("RA", "stage eval (ra_checkpoint=)", only_check=True)
+        plan = [s for s in steps if s in TRAINED]
+        held = [
+            s
+            for s in plan
+            if any(stage_checkpoint_path(self.run_dir, s, w).is_file() for w in ("last", "best"))
+        ]
+        if self.cfg.resume and plan and not list((self.run_dir / "checkpoints").glob("*.pt")):
+            raise CheckpointError(
+                f"resume=true, but {self.run_dir} holds no checkpoints to continue (looked in "
+                f"{self.run_dir / 'checkpoints'}); check hydra.run.dir, or drop resume=true for a new run"
+            )
+        if held and not self.cfg.resume:
+            raise CheckpointError(
+                f"{self.run_dir} already holds stage {', '.join(held)} checkpoints: resume=true continues "
+                "them, another hydra.run.dir starts a new run (nothing was overwritten)"
+            )
 
     # ----------------------------------------------------------------- helpers
     def reference(self):
@@ -259,6 +305,8 @@ class Pipeline:
             ra_nets, ra_ckpt = self._load("RA", "stage eval")
             sources["RA"] = ra_ckpt["path"]
         except CheckpointError as exc:
+            if self.cfg.get("ra_checkpoint"):  # asked for by name: an error, not a skipped baseline
+                raise
             log.warning("no RA baseline, Claim 3 figures skipped: %s", exc)
             ra_nets = None
         e = self.cfg.eval
@@ -384,10 +432,6 @@ class Pipeline:
 
     def run(self) -> dict:
         plan = PLANS[self.cfg.stage]
-        for i, stage in enumerate(plan):  # what no earlier step of the plan trains must exist now
-            for need in NEEDS.get(stage, ()):
-                if need not in plan[:i]:
-                    self._load(need, f"stage {stage}", only_check=True)
         hparams = OmegaConf.to_container(self.cfg, resolve=True)  # the run's config, as hyperparameters
         logger = make_logger(self.cfg.logger, self.run_dir, f"{self.problem.name}_{self.cfg.stage}", hparams)
         for stage in plan:

@@ -172,6 +172,17 @@ def test_stage_v_needs_a_matching_h_checkpoint(tmp_path):
         check=False,
     )
     assert proc.returncode != 0 and "not 'harvester'" in proc.stderr
+    proc = run(  # the same problem with other constants
+        [
+            *TINY,
+            "stage=V",
+            "+env.overrides.d_max=1.0",
+            f"h_checkpoint={tmp_path / 'h'}",
+            f"hydra.run.dir={tmp_path / 'hd'}",
+        ],
+        check=False,
+    )
+    assert proc.returncode != 0 and "with d_max=2.0 (configured: 1.0)" in proc.stderr, proc.stderr[-2000:]
     run(
         [
             *TINY,
@@ -327,6 +338,9 @@ def compose(overrides):
         ("+env.overrides.gravity=1", "valid constants"),
         ("algo.critic=mlp", "unknown critic 'mlp'"),
         ("device=cuda", "CUDA is not available"),
+        ("device=gpu", "device must be cpu, cuda or cuda:<index>, got 'gpu'"),
+        ("algo.stages.H.updates=-5", "algo.stages.H.updates must be >= 1, got -5"),
+        ("algo.stages.V.target_fraction=2", "algo.stages.V.target_fraction must be in [0, 1], got 2"),
         ("algo.gamma=1.5", "gamma must be in (0, 1)"),
         ("algo.stages.V.gamma=1.0", "algo.stages.V.gamma must be in (0, 1)"),
         ("algo.stages.H.tau=0", "algo.stages.H.tau must be in (0, 1]"),
@@ -375,9 +389,15 @@ def test_stage_eval_checks_its_inputs_before_any_work(tmp_path):
     cfg = compose(["stage=eval", "logger=csv"])
     (tmp_path / "checkpoints").mkdir()
     (tmp_path / "checkpoints" / "H_best.pt").write_bytes(b"")  # H found, V missing
-    pipeline = Pipeline(cfg, get_problem("double_integrator"), tmp_path)
     with pytest.raises(CheckpointError, match="stage eval needs a trained stage V"):
-        pipeline.run()
+        Pipeline(cfg, get_problem("double_integrator"), tmp_path)
+    (tmp_path / "checkpoints" / "V_best.pt").write_bytes(b"")
+    cfg.ra_checkpoint = str(tmp_path / "nope")  # asked for by name: an error, not a skipped baseline
+    with pytest.raises(CheckpointError, match="needs a trained stage RA"):
+        Pipeline(cfg, get_problem("double_integrator"), tmp_path)
+    cfg.ra_checkpoint = None
+    pipeline = Pipeline(cfg, get_problem("double_integrator"), tmp_path)
+    (tmp_path / "checkpoints" / "V_best.pt").unlink()
     cfg.eval.best_response.updates = 0
     with pytest.raises(ValueError, match=re.escape("eval.best_response.updates must be >= 1")):
         pipeline.evaluate()
@@ -387,6 +407,30 @@ def test_stage_eval_checks_its_inputs_before_any_work(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["checkpoints"]
 
 
-def test_bad_config_on_the_command_line_exits_with_the_message(tmp_path):
-    proc = run([*TINY, "stage=X", f"hydra.run.dir={tmp_path}"], check=False)
-    assert proc.returncode != 0 and "unknown stage 'X'" in proc.stderr, proc.stderr[-2000:]
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        (["stage=X"], "unknown stage 'X'"),
+        (["threads=-1"], "threads must be a positive integer or null"),
+        (["experiment=vtol_fast", "env=harvester"], "experiment=vtol_fast is a preset for env=vtol"),
+    ],
+)
+def test_bad_config_on_the_command_line_exits_with_the_message(tmp_path, overrides, message):
+    proc = run([*TINY, *overrides, f"hydra.run.dir={tmp_path}"], check=False)
+    assert proc.returncode != 0 and message in proc.stderr, proc.stderr[-2000:]
+    assert not (tmp_path / "config.yaml").exists()  # a rejected run leaves no config behind
+
+
+def test_a_run_directory_is_never_trained_over(tmp_path):
+    """Without ``resume=true`` a stage's checkpoints are not overwritten, and ``resume=true`` in a
+    directory with nothing to continue (a mistyped path) is an error; both leave the run as it was."""
+    args = [*TINY, "stage=H", "algo.stages.H.updates=20", f"hydra.run.dir={tmp_path}"]
+    run(args)
+    best = (tmp_path / "checkpoints" / "H_best.pt").read_bytes()
+    config = (tmp_path / "config.yaml").read_text()
+    proc = run([*args, "algo.stages.H.updates=30"], check=False)
+    assert proc.returncode != 0 and "already holds stage H checkpoints" in proc.stderr, proc.stderr[-2000:]
+    assert (tmp_path / "checkpoints" / "H_best.pt").read_bytes() == best
+    assert (tmp_path / "config.yaml").read_text() == config
+    proc = run([*TINY, "stage=H", "resume=true", f"hydra.run.dir={tmp_path / 'typo'}"], check=False)
+    assert proc.returncode != 0 and "holds no checkpoints to continue" in proc.stderr, proc.stderr[-2000:]

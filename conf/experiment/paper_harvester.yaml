@@ -6,6 +6,7 @@
 # About 500,000 updates per stage: ~14 h per stage on a 2-core CPU; meant for a GPU (device=cuda).
 defaults:
   - override /env: harvester
+preset_env: harvester
 algo:
   critic: q
   network:

@@ -5,6 +5,7 @@
 # About 500,000 updates per stage: meant for a GPU (device=cuda).
 defaults:
   - override /env: vtol
+preset_env: vtol
 algo:
   critic: q
   network:

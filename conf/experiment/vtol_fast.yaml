@@ -6,6 +6,7 @@
 #   python -m ras_torchrl experiment=vtol_fast
 defaults:
   - override /env: vtol
+preset_env: vtol
 algo:
   stages:
     V: {updates: 40000}
