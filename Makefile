@@ -1,10 +1,14 @@
 # Two commands for a fresh machine:  `make run` (the main job)  and  `make test` (the test suite).
-# Both create and reuse .venv; PyTorch is pinned to the 2.13.0 CPU build before the project.
+# Both create and reuse .venv; PyTorch is pinned to 2.13.0, installed before the project.
+# Its CPU build comes from pip's configured sources (the project's machines hold it locally); where
+# PyPI would give the multi-GB CUDA build instead (plain Linux), take it from PyTorch's CPU index:
+#   make test TORCH_INDEX=https://download.pytorch.org/whl/cpu
 PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 TORCH  ?= torch==2.13.0
+TORCH_INDEX ?=
 ARGS   ?=
 
 .PHONY: run test lint bench venv clean
@@ -12,7 +16,7 @@ ARGS   ?=
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet "$(TORCH)"
+	$(PY) -m pip install --quiet "$(TORCH)" $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
 	$(PY) -m pip install --quiet -e ".[dev]"
 	touch $(STAMP)
 
