@@ -244,6 +244,13 @@ def register_problem(cls: type[Problem] | None = None, *, replace: bool = False)
     return cls
 
 
+def _is_module(name: str) -> bool:
+    try:
+        return importlib.util.find_spec(name) is not None
+    except (ImportError, ValueError):  # "module.Class" whose module is no package, or a broken import
+        return False
+
+
 def _problem_classes(module) -> list[str]:
     return sorted(
         k
@@ -284,7 +291,7 @@ def load_problem_class(spec: str) -> type[Problem]:
             f"env.problem={spec}: importing {module_name!r} raised {type(exc).__name__}: {exc}"
         ) from exc
     cls = getattr(module, class_name, None)
-    if cls is None and not sep and importlib.util.find_spec(spec) is not None:
+    if cls is None and not sep and _is_module(spec):
         cls = importlib.import_module(spec)  # "package.module" without its class: said below
     if cls is None:
         raise ProblemError(

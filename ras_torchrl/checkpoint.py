@@ -53,8 +53,9 @@ def write_json(path: Path, data: dict) -> None:
 
 
 def _plain(value):
-    """Tuples as lists, so constants compare alike before and after a ``torch.save`` round trip."""
-    return json.loads(json.dumps(value, default=repr))
+    """Tuples and tensors as lists, so constants compare alike before and after a ``torch.save``
+    round trip."""
+    return json.loads(json.dumps(value, default=lambda v: v.tolist() if hasattr(v, "tolist") else repr(v)))
 
 
 def load_checkpoint(path: Path, problem=None, stage: str | None = None) -> dict:

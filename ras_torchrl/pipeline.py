@@ -20,6 +20,7 @@ from envs import Problem
 from .adversaries import BestResponseSettings, GradientSettings, check_adversaries
 from .checkpoint import (
     CheckpointError,
+    load_checkpoint,
     load_stage,
     resolve_stage_checkpoint,
     stage_checkpoint_path,
@@ -180,15 +181,15 @@ class Pipeline:
         self.preflight()
 
     def preflight(self) -> None:
-        """Before any work: every finished stage the plan needs can be found, and nothing is lost (a
-        stage whose checkpoints the run directory holds is continued with ``resume=true``, never
-        retrained over; ``resume=true`` needs something to continue)."""
+        """Before any work: every finished stage the plan needs is there and fits the problem, and
+        nothing is lost (a stage whose checkpoints the run directory holds is continued with
+        ``resume=true``, never retrained over, and only for the problem it was trained on)."""
         steps = PLANS[self.cfg.stage]
         for i, step in enumerate(steps):  # what no earlier step of the plan trains must exist now
             for need in NEEDS.get(step, ()):
                 if need not in steps[:i]:
                     self._load(need, f"stage {step}", only_check=True)
-        if "eval" in steps and "RA" not in steps and self.cfg.get("ra_checkpoint"):
+        if "eval" in steps and self.cfg.get("ra_checkpoint"):  # asked for by name: it must be there
             self._load("RA", "stage eval (ra_checkpoint=)", only_check=True)
         plan = [s for s in steps if s in TRAINED]
         held = [
@@ -196,16 +197,18 @@ class Pipeline:
             for s in plan
             if any(stage_checkpoint_path(self.run_dir, s, w).is_file() for w in ("last", "best"))
         ]
-        if self.cfg.resume and plan and not list((self.run_dir / "checkpoints").glob("*.pt")):
-            raise CheckpointError(
-                f"resume=true, but {self.run_dir} holds no checkpoints to continue (looked in "
-                f"{self.run_dir / 'checkpoints'}); check hydra.run.dir, or drop resume=true for a new run"
-            )
         if held and not self.cfg.resume:
             raise CheckpointError(
                 f"{self.run_dir} already holds stage {', '.join(held)} checkpoints: resume=true continues "
                 "them, another hydra.run.dir starts a new run (nothing was overwritten)"
             )
+        for stage in held:  # resume=true: the stage goes on for the problem it was trained on
+            last = stage_checkpoint_path(self.run_dir, stage)
+            if last.is_file():
+                load_checkpoint(last, self.problem, stage)
+        if self.cfg.resume and plan and not list((self.run_dir / "checkpoints").glob("*.pt")):
+            # a mistyped directory, or a run (or a sweep's job) stopped before its first checkpoint
+            log.warning("resume=true, but %s holds no checkpoints: this is a new run", self.run_dir)
 
     # ----------------------------------------------------------------- helpers
     def reference(self):
@@ -233,16 +236,19 @@ class Pipeline:
         return self.cfg.get(f"{stage.lower()}_checkpoint") or self.run_dir
 
     def _load(self, stage: str, needed_by: str, only_check: bool = False):
-        """``load_stage`` of ``stage`` from :meth:`source` (or, ``only_check``, just find its file),
-        with an error that says who needs it and how to provide it."""
+        """``load_stage`` of ``stage`` from :meth:`source` (or, ``only_check``, find its file and check
+        its problem, constants and stage, without building networks), with an error that says who
+        needs it and how to provide it."""
         try:
             if only_check:
-                return resolve_stage_checkpoint(self.source(stage), stage)
+                path = resolve_stage_checkpoint(self.source(stage), stage)
+                load_checkpoint(path, self.problem, stage)
+                return path
             return load_stage(self.problem, self.source(stage), stage, self.device)
         except CheckpointError as exc:
             raise CheckpointError(
-                f"{needed_by} needs a trained stage {stage}: {exc}. "
-                f"Pass {stage.lower()}_checkpoint=<checkpoint file or run dir>, or run stage={stage} first."
+                f"{needed_by} needs a trained stage {stage}: {exc}. Pass {stage.lower()}_checkpoint="
+                f"<checkpoint file or run dir>, or train stage {stage} for this problem first."
             ) from exc
 
     def save_metrics(self, new: dict) -> None:

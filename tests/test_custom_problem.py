@@ -214,6 +214,11 @@ def test_loading_a_class_by_module_and_name(tmp_path, monkeypatch):
         envs.problem_from_config("custom", "my_module:NOT_A_CLASS", {})
     with pytest.raises(ProblemError, match="names a module"):
         envs.problem_from_config("custom", "my_module:dataclasses", {})
+    # the dotted form: a mistyped class of a plain module, and a module without its class
+    with pytest.raises(ProblemError, match=r"has no 'Windy'; problem classes in it: Calm, DubinsWind"):
+        envs.problem_from_config("custom", "my_module.Windy", {})
+    with pytest.raises(ProblemError, match=r"add the class: env.problem=examples.dubins_wind:<Class>"):
+        envs.problem_from_config("custom", "examples.dubins_wind", {})
 
 
 # ----------------------------------------------------------------- CLI

@@ -17,7 +17,7 @@ from cli import run_cli as run
 
 from envs import get_problem
 from envs.torchrl_env import make_torchrl_env
-from ras_torchrl.checkpoint import load_checkpoint
+from ras_torchrl.checkpoint import load_checkpoint, save_checkpoint, stage_checkpoint_path
 from ras_torchrl.policy import SwitchingPolicy, make_switching_module
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -387,11 +387,17 @@ def test_stage_eval_checks_its_inputs_before_any_work(tmp_path):
     from ras_torchrl.pipeline import Pipeline
 
     cfg = compose(["stage=eval", "logger=csv"])
-    (tmp_path / "checkpoints").mkdir()
-    (tmp_path / "checkpoints" / "H_best.pt").write_bytes(b"")  # H found, V missing
+    problem = get_problem("double_integrator")
+    for stage in ("H", "V"):  # headers only: what the checks read
+        save_checkpoint(
+            stage_checkpoint_path(tmp_path, stage, "best"), {"stage": stage, "problem": problem.describe()}
+        )
+    (tmp_path / "checkpoints" / "V_best.pt").rename(tmp_path / "V_best.pt")  # H found, V missing
     with pytest.raises(CheckpointError, match="stage eval needs a trained stage V"):
-        Pipeline(cfg, get_problem("double_integrator"), tmp_path)
-    (tmp_path / "checkpoints" / "V_best.pt").write_bytes(b"")
+        Pipeline(cfg, problem, tmp_path)
+    with pytest.raises(CheckpointError, match=re.escape("with u_max=3.0 (configured: 2.0)")):
+        Pipeline(cfg, get_problem("double_integrator", u_max=2.0), tmp_path)
+    (tmp_path / "V_best.pt").rename(tmp_path / "checkpoints" / "V_best.pt")
     cfg.ra_checkpoint = str(tmp_path / "nope")  # asked for by name: an error, not a skipped baseline
     with pytest.raises(CheckpointError, match="needs a trained stage RA"):
         Pipeline(cfg, get_problem("double_integrator"), tmp_path)
@@ -422,8 +428,8 @@ def test_bad_config_on_the_command_line_exits_with_the_message(tmp_path, overrid
 
 
 def test_a_run_directory_is_never_trained_over(tmp_path):
-    """Without ``resume=true`` a stage's checkpoints are not overwritten, and ``resume=true`` in a
-    directory with nothing to continue (a mistyped path) is an error; both leave the run as it was."""
+    """Without ``resume=true`` a stage's checkpoints are not overwritten, nor with it for other
+    problem constants; both refusals leave the run as it was."""
     args = [*TINY, "stage=H", "algo.stages.H.updates=20", f"hydra.run.dir={tmp_path}"]
     run(args)
     best = (tmp_path / "checkpoints" / "H_best.pt").read_bytes()
@@ -432,5 +438,10 @@ def test_a_run_directory_is_never_trained_over(tmp_path):
     assert proc.returncode != 0 and "already holds stage H checkpoints" in proc.stderr, proc.stderr[-2000:]
     assert (tmp_path / "checkpoints" / "H_best.pt").read_bytes() == best
     assert (tmp_path / "config.yaml").read_text() == config
-    proc = run([*TINY, "stage=H", "resume=true", f"hydra.run.dir={tmp_path / 'typo'}"], check=False)
-    assert proc.returncode != 0 and "holds no checkpoints to continue" in proc.stderr, proc.stderr[-2000:]
+    proc = run([*args, "resume=true", "+env.overrides.d_max=1.0"], check=False)  # other constants
+    assert proc.returncode != 0 and "with d_max=2.0 (configured: 1.0)" in proc.stderr, proc.stderr[-2000:]
+    assert (tmp_path / "config.yaml").read_text() == config
+    # nothing to continue (a mistyped path, or a sweep's job that never started): said, then a new run
+    proc = run([*TINY, "stage=H", "resume=true", f"hydra.run.dir={tmp_path / 'new'}"])
+    assert "holds no checkpoints: this is a new run" in proc.stdout + proc.stderr
+    assert (tmp_path / "new" / "checkpoints" / "H_best.pt").is_file()
