@@ -206,7 +206,7 @@ class Pipeline:
             last = stage_checkpoint_path(self.run_dir, stage)
             if last.is_file():
                 load_checkpoint(last, self.problem, stage)
-        if self.cfg.resume and plan and not list((self.run_dir / "checkpoints").glob("*.pt")):
+        if self.cfg.resume and plan and not any((self.run_dir / "checkpoints").glob("*.pt")):
             # a mistyped directory, or a run (or a sweep's job) stopped before its first checkpoint
             log.warning("resume=true, but %s holds no checkpoints: this is a new run", self.run_dir)
 
