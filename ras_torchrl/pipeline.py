@@ -36,7 +36,7 @@ from .networks import ACTIVATIONS, CRITICS
 from .policy import SwitchingPolicy
 from .report import write_report
 from .targets import transform_hg
-from .trainer import StageTrainer, stage_network
+from .trainer import StageTrainer, check_resumable, stage_network
 
 log = logging.getLogger(__name__)
 
@@ -204,8 +204,12 @@ class Pipeline:
             )
         for stage in held:  # resume=true: the stage goes on for the problem it was trained on
             last = stage_checkpoint_path(self.run_dir, stage)
-            if last.is_file():
-                load_checkpoint(last, self.problem, stage)
+            if not last.is_file():  # only <stage>_best.pt: nothing to continue, and it would be replaced
+                raise CheckpointError(
+                    f"{self.run_dir} holds {stage}_best.pt but no {last.name} to continue: move it "
+                    "elsewhere, or use another hydra.run.dir (nothing was overwritten)"
+                )
+            check_resumable(load_checkpoint(last, self.problem, stage), self.cfg.algo, stage)
         if self.cfg.resume and plan and not any((self.run_dir / "checkpoints").glob("*.pt")):
             # a mistyped directory, or a run (or a sweep's job) stopped before its first checkpoint
             log.warning("resume=true, but %s holds no checkpoints: this is a new run", self.run_dir)

@@ -28,6 +28,16 @@ from .targets import TargetRule
 log = logging.getLogger(__name__)
 
 
+def check_resumable(ckpt: dict, cfg: DictConfig, stage: str) -> None:
+    """A stage's last checkpoint can be continued only with the networks it was trained with."""
+    configured = StageNetworks.normalise(stage_network(cfg, stage))
+    if StageNetworks.normalise(ckpt["network_config"]) != configured:
+        raise ValueError(
+            f"cannot resume stage {stage}: checkpoint networks {ckpt['network_config']} differ "
+            f"from the configured {configured}"
+        )
+
+
 def stage_network(cfg: DictConfig, stage: str) -> dict:
     """The network config of ``stage``: ``algo.network`` with the non-null keys of
     ``algo.stages.<stage>.network`` on top (the authors' code, too, sizes each stage's networks)."""
@@ -180,11 +190,7 @@ class StageTrainer:
         }
 
     def _restore(self, ckpt: dict) -> None:
-        if StageNetworks.normalise(ckpt["network_config"]) != self.nets.config:
-            raise ValueError(
-                f"cannot resume stage {self.stage}: checkpoint networks {ckpt['network_config']} differ "
-                f"from the configured {self.nets.config}"
-            )
+        check_resumable(ckpt, self.cfg, self.stage)
         self.loss.load_state_dict(ckpt["loss"])
         if self.averaged is not None:
             if ckpt.get("weight_average") is None:

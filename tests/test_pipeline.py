@@ -429,7 +429,7 @@ def test_bad_config_on_the_command_line_exits_with_the_message(tmp_path, overrid
 
 def test_a_run_directory_is_never_trained_over(tmp_path):
     """Without ``resume=true`` a stage's checkpoints are not overwritten, nor with it for other
-    problem constants; both refusals leave the run as it was."""
+    problem constants or networks; every refusal leaves the run as it was."""
     args = [*TINY, "stage=H", "algo.stages.H.updates=20", f"hydra.run.dir={tmp_path}"]
     run(args)
     best = (tmp_path / "checkpoints" / "H_best.pt").read_bytes()
@@ -441,6 +441,13 @@ def test_a_run_directory_is_never_trained_over(tmp_path):
     proc = run([*args, "resume=true", "+env.overrides.d_max=1.0"], check=False)  # other constants
     assert proc.returncode != 0 and "with d_max=2.0 (configured: 1.0)" in proc.stderr, proc.stderr[-2000:]
     assert (tmp_path / "config.yaml").read_text() == config
+    proc = run([*args, "resume=true", "algo.network.actor_hidden=[8]"], check=False)  # other networks
+    assert proc.returncode != 0 and "cannot resume stage H: checkpoint networks" in proc.stderr
+    assert (tmp_path / "config.yaml").read_text() == config
+    (tmp_path / "checkpoints" / "H_last.pt").unlink()  # only the best: nothing to continue
+    proc = run([*args, "resume=true"], check=False)
+    assert proc.returncode != 0 and "holds H_best.pt but no H_last.pt" in proc.stderr
+    assert (tmp_path / "checkpoints" / "H_best.pt").read_bytes() == best
     # nothing to continue (a mistyped path, or a sweep's job that never started): said, then a new run
     proc = run([*TINY, "stage=H", "resume=true", f"hydra.run.dir={tmp_path / 'new'}"])
     assert "holds no checkpoints: this is a new run" in proc.stdout + proc.stderr
