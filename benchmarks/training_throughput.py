@@ -100,9 +100,10 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--updates", type=int, default=300)
     parser.add_argument("--problems", nargs="+", default=list(PROBLEMS))
-    parser.add_argument("--compile", action="store_true", help="eager vs torch.compile, end to end")
-    parser.add_argument("--target-steps", type=int, nargs="+", help="stage-V rate per algo.target_steps")
-    parser.add_argument("--batch-sizes", type=int, nargs="+", help="stage-V rate per V batch size")
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--compile", action="store_true", help="eager vs torch.compile, end to end")
+    mode.add_argument("--target-steps", type=int, nargs="+", help="stage-V rate per algo.target_steps")
+    mode.add_argument("--batch-sizes", type=int, nargs="+", help="stage-V rate per V batch size")
     args = parser.parse_args()
     if args.target_steps or args.batch_sizes:
         key, values = (

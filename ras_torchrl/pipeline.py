@@ -203,11 +203,13 @@ class Pipeline:
                 "them, another hydra.run.dir starts a new run (nothing was overwritten)"
             )
         for stage in held:  # resume=true: the stage goes on for the problem it was trained on
-            last = stage_checkpoint_path(self.run_dir, stage)
-            if not last.is_file():  # only <stage>_best.pt: nothing to continue, and it would be replaced
+            last, best = (stage_checkpoint_path(self.run_dir, stage, w) for w in ("last", "best"))
+            if not last.is_file():  # only the best: nothing to continue, and a new stage would replace it
                 raise CheckpointError(
-                    f"{self.run_dir} holds {stage}_best.pt but no {last.name} to continue: move it "
-                    "elsewhere, or use another hydra.run.dir (nothing was overwritten)"
+                    f"{self.run_dir} holds {best.name} but no {last.name}: stage {stage} has nothing to "
+                    f"continue, and training it again would replace {best.name}. Move checkpoints/"
+                    f"{best.name} away to train stage {stage} from its first update, or use another "
+                    "hydra.run.dir (nothing was overwritten)"
                 )
             check_resumable(load_checkpoint(last, self.problem, stage), self.cfg.algo, stage)
         if self.cfg.resume and plan and not any((self.run_dir / "checkpoints").glob("*.pt")):

@@ -30,11 +30,13 @@ log = logging.getLogger(__name__)
 
 def check_resumable(ckpt: dict, cfg: DictConfig, stage: str) -> None:
     """A stage's last checkpoint can be continued only with the networks it was trained with."""
+    trained = StageNetworks.normalise(ckpt["network_config"])
     configured = StageNetworks.normalise(stage_network(cfg, stage))
-    if StageNetworks.normalise(ckpt["network_config"]) != configured:
+    if trained != configured:
         raise ValueError(
-            f"cannot resume stage {stage}: checkpoint networks {ckpt['network_config']} differ "
-            f"from the configured {configured}"
+            f"cannot resume stage {stage}: checkpoint networks {trained} differ from the configured "
+            f"{configured}; set algo.network (or algo.stages.{stage}.network) to match, or use another "
+            "hydra.run.dir"
         )
 
 
