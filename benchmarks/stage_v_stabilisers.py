@@ -6,7 +6,7 @@ then the script prints the set-quality score of each evaluation (``logs/.../eval
 and the last-minus-best gap. A variant is a name and its Hydra overrides, e.g.
 
     python benchmarks/stage_v_stabilisers.py --env vtol --h-checkpoint outputs/vtol/H/<run> \\
-        --updates 15000 --variants baseline twin anneal --out outputs/stabilisers
+        --updates 15000 --variants baseline twin gamma98 --out outputs/stabilisers
 
 Re-running with the same ``--out`` only prints the table for runs that already finished.
 """
@@ -26,15 +26,9 @@ VARIANTS = {
     "margin_form": ["algo.reach_margin_form=true"],
     "twin": ["algo.network.ensemble=2"],
     "ensemble4": ["algo.network.ensemble=4"],
-    "anneal": ["algo.stages.V.gamma_start=0.9", "algo.stages.V.gamma=0.98"],
     "gamma98": ["algo.stages.V.gamma=0.98"],
-    "lr_decay": ["algo.optim.lr_end_factor=0.1"],
-    "smoothing": ["algo.target_smoothing.noise=0.2"],
-    "td_weighted": ["algo.critic_loss.td_weighted=true"],
     "batch4096": ["algo.stages.V.batch_size=4096"],
     "reach_scale10": ["algo.reach_scale=10"],
-    "target_steps4": ["algo.target_steps=4"],
-    "weight_average": ["algo.weight_average=0.999"],
 }
 
 
@@ -52,7 +46,7 @@ def main() -> None:
     parser.add_argument("--env", default="vtol")
     parser.add_argument("--h-checkpoint", required=True, help="stage-H run directory or .pt file")
     parser.add_argument("--updates", type=int, default=15000)
-    parser.add_argument("--variants", nargs="+", default=["baseline", "twin", "anneal", "lr_decay"])
+    parser.add_argument("--variants", nargs="+", default=["baseline", "twin"])
     parser.add_argument("--common", nargs="*", default=["algo.reach_margin_form=false"])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--parallel", type=int, default=2)

@@ -12,12 +12,10 @@ the whole stage-H loop (collector, replay buffer, losses, optimizers, soft updat
 seconds of the first update (the compile), the steady rate after it, the whole loop's time, and
 the number of updates from which compiling pays off.
 
-``--target-steps K [K ...]``: instead, the value-critic stage-V loop (the frozen stage-H value of a
-fresh stage-H network labels ``H_g``, at the problem's sizes) with ``algo.target_steps=K``: its
-rate for each ``K``, medians of ``--repeats`` runs, and the cost relative to ``K = 1``.
-
-``--batch-sizes B [B ...]``: the same stage-V loop with ``algo.stages.V.batch_size=B``: its rate
-for each ``B``, and the cost per update relative to the problem's default batch size.
+``--batch-sizes B [B ...]``: instead, the value-critic stage-V loop (the frozen stage-H value of a
+fresh stage-H network labels ``H_g``, at the problem's sizes) with ``algo.stages.V.batch_size=B``:
+its rate for each ``B``, medians of ``--repeats`` runs, and the cost per update relative to the
+problem's default batch size.
 """
 
 from __future__ import annotations
@@ -59,12 +57,11 @@ def loop_rate(problem: str, critic: str, updates: int) -> float:
         return trainer.updates / trainer.train_seconds
 
 
-def stage_v_rate(problem: str, updates: int, target_steps: int = 1, batch_size: int | None = None) -> float:
-    """Updates per second of the value-critic stage-V loop with ``algo.target_steps`` and
-    ``algo.stages.V.batch_size`` (``None``: the problem's default)."""
+def stage_v_rate(problem: str, updates: int, batch_size: int | None = None) -> float:
+    """Updates per second of the value-critic stage-V loop with ``algo.stages.V.batch_size``
+    (``None``: the problem's default)."""
     p = get_problem(problem)
     cfg = algo_config(problem, "value", updates, stage="V")
-    cfg.target_steps = target_steps
     if batch_size is not None:
         cfg.stages.V.batch_size = cfg.collector.init_random_frames = batch_size
     h_value = StageNetworks(p, {"critic": "value", **cfg.network}).eval().value()
@@ -102,22 +99,16 @@ def main() -> None:
     parser.add_argument("--problems", nargs="+", default=list(PROBLEMS))
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument("--compile", action="store_true", help="eager vs torch.compile, end to end")
-    mode.add_argument("--target-steps", type=int, nargs="+", help="stage-V rate per algo.target_steps")
     mode.add_argument("--batch-sizes", type=int, nargs="+", help="stage-V rate per V batch size")
     args = parser.parse_args()
-    if args.target_steps or args.batch_sizes:
-        key, values = (
-            ("target_steps", args.target_steps) if args.target_steps else ("batch_size", args.batch_sizes)
-        )
+    if args.batch_sizes:
         print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, median of {args.repeats} runs")
-        print(f"{'problem':<18} {key:>12} {'V upd/s':>8} {'cost vs default':>16}")
+        print(f"{'problem':<18} {'batch_size':>12} {'V upd/s':>8} {'cost vs default':>16}")
         for name in args.problems:
-            default = 1 if args.target_steps else algo_config(name, "value", 1, stage="V").stages.V.batch_size
+            default = algo_config(name, "value", 1, stage="V").stages.V.batch_size
             rates = {
-                v: statistics.median(
-                    stage_v_rate(name, args.updates, **{key: v}) for _ in range(args.repeats)
-                )
-                for v in sorted({default, *values})
+                v: statistics.median(stage_v_rate(name, args.updates, v) for _ in range(args.repeats))
+                for v in sorted({default, *args.batch_sizes})
             }
             for v, rate in rates.items():
                 print(f"{name:<18} {v:>12} {rate:>8.1f} {rates[default] / rate:>16.2f}", flush=True)

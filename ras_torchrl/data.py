@@ -8,7 +8,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.collectors import Collector
-from torchrl.data import LazyTensorStorage, TensorDictPrioritizedReplayBuffer, TensorDictReplayBuffer
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.modules import AdditiveGaussianModule
 
 from envs import Problem
@@ -126,25 +126,10 @@ def make_collector(env, policy, frames_per_batch: int, init_random_frames: int, 
     )
 
 
-def prioritized_replay_available() -> bool:
-    """Whether TorchRL's compiled segment trees (needed by prioritized replay) load here: a torchrl
-    wheel built against another torch version lacks them."""
-    from torchrl.data.replay_buffers.samplers import prioritized
-
-    return prioritized.SumSegmentTreeFp32 is not None
-
-
-def make_replay_buffer(
-    size: int, batch_size: int, device, alpha: float | None = None, beta: float = 0.4
-) -> TensorDictReplayBuffer:
-    """Uniform replay, or prioritized by the loss's ``td_error`` with exponent ``alpha`` (and
-    importance weights of exponent ``beta``) when ``alpha`` is given."""
+def make_replay_buffer(size: int, batch_size: int, device) -> TensorDictReplayBuffer:
+    """Uniform replay of ``size`` transitions, sampled ``batch_size`` at a time."""
     storage = LazyTensorStorage(int(size), device=device)
-    if alpha is None:
-        return TensorDictReplayBuffer(storage=storage, batch_size=int(batch_size))
-    return TensorDictPrioritizedReplayBuffer(
-        alpha=float(alpha), beta=float(beta), storage=storage, batch_size=int(batch_size)
-    )
+    return TensorDictReplayBuffer(storage=storage, batch_size=int(batch_size))
 
 
 def transitions(data: TensorDictBase, h_value: torch.nn.Module | None = None) -> TensorDictBase:

@@ -10,24 +10,13 @@ the next value comes from the target networks,
 Actor loss: ``-W(x, pi_u(x), pi_d(x))`` with the critic frozen and the disturbance's gradient
 reversed, so one backward pass makes ``pi_u`` ascend and ``pi_d`` descend the same critic.
 
-With ``critic="value"`` the target may look ``target_steps = k`` steps ahead: the target actors'
-path ``x_{i+1} = f(x_i, pi_u'(x_i), pi_d'(x_i))`` through the known dynamics, one backup per step,
-
-    y = min(avoid_0, max(reach_0, gamma * min(avoid_1, max(reach_1, ... gamma * V'(x_k))))),
-
-the k-step return of the reachability game (k = 1: the paper's target). A reach k steps ahead
-then reaches the target in one update instead of k.
-
 With ``network.asinh_scale = c > 0`` the critic has two heads: the set's value, learned as
 ``w = asinh(W / c)`` (``AsinhScale``; the regression is in ``w``, the targets on ``W``), and a
 plain value that the actors ascend and descend, regressed on its own target (README, "Critic in
 asinh space").
 
-Stabilisers (README, "Stabilising stage V"): a critic ensemble whose lowest member is ``W``
-(twin critics for 2, see :mod:`ras_torchrl.networks`); target-policy smoothing (clipped Gaussian
-noise on the target actors' actions, as TD3); and LCRL's TD-error-weighted critic loss
-``|delta| * dist(W, y)``. The trainer may change ``gamma`` between updates (a discount schedule,
-``loss.gamma.fill_(...)``).
+With ``network.ensemble = n > 1`` (README, "Stabilising stage V") ``W`` is the lowest of the
+critic's ``n`` members (twin critics for 2, see :mod:`ras_torchrl.networks`).
 """
 
 from __future__ import annotations
@@ -69,9 +58,6 @@ class MaxMinDDPGLoss(LossModule):
         critic_type: ``"q"`` or ``"value"``.
         gamma: discount factor in (0, 1).
         loss_function: ``"l2"``, ``"l1"`` or ``"smooth_l1"`` (TorchRL's ``distance_loss``).
-        td_weighted: weight each state's critic loss by its ``|TD error|`` (LCRL).
-        target_noise, target_noise_clip: std and clip of the target actors' smoothing noise, as
-            fractions of each action box's half-width (0: no smoothing).
 
     The batch's keys are those of TorchRL's PettingZoo layout by default; ``set_keys(...)`` plugs
     in another (e.g. ``observation=("agents", "observation")``). ``loss_value`` writes each state's
@@ -116,10 +102,6 @@ class MaxMinDDPGLoss(LossModule):
         critic_type: str,
         gamma: float = 0.95,
         loss_function: str = "l2",
-        td_weighted: bool = False,
-        target_noise: float = 0.0,
-        target_noise_clip: float = 0.5,
-        target_steps: int = 1,
     ):
         super().__init__()
         if not 0.0 < gamma < 1.0:
@@ -128,26 +110,20 @@ class MaxMinDDPGLoss(LossModule):
             raise ValueError(f"unknown critic {critic_type!r}; valid: q, value")
         if loss_function not in LOSS_FUNCTIONS:
             raise ValueError(f"unknown loss_function {loss_function!r}; valid: {', '.join(LOSS_FUNCTIONS)}")
-        if target_noise < 0 or target_noise_clip < 0:
-            raise ValueError("target_noise and target_noise_clip must be >= 0")
-        if target_steps < 1 or (target_steps > 1 and critic_type != "value"):
-            raise ValueError(f"target_steps must be >= 1, and 1 with critic 'q'; got {target_steps}")
         self.convert_to_functional(control_actor, "control_actor", create_target_params=True)
         self.convert_to_functional(disturbance_actor, "disturbance_actor", create_target_params=True)
         self.convert_to_functional(critic, "critic", create_target_params=True)
         self.rule = rule
         self.problem = problem
         self.critic_type = critic_type
-        #: the discount, a buffer so a schedule can change it in place (no recompile under torch.compile)
+        #: the discount, a (non-persistent) buffer: it moves with the loss's device
         self.register_buffer("gamma", torch.tensor(float(gamma)), persistent=False)
-        self.loss_function, self.td_weighted = loss_function, bool(td_weighted)
-        self.target_noise, self.target_noise_clip = float(target_noise), float(target_noise_clip)
-        self.target_steps = int(target_steps)
+        self.loss_function = loss_function
         output = getattr(critic.module, "output", None)
         #: ``W -> w``, the space of the critic's regression (identity, or ``asinh(W / c)`` for a
         #: critic with an ``AsinhScale`` output)
         self.regression_space = output.inverse if output is not None else (lambda w: w)
-        #: an asinh critic's second head, a plain value for the actors (``policy_value``)
+        #: an asinh critic has two heads: a plain value for the actors (the first) and the set's (last)
         self.policy_head = output is not None and output.scale > 0
         self._set_in_keys()
 
@@ -169,14 +145,7 @@ class MaxMinDDPGLoss(LossModule):
         if not target:
             return module.module(x)
         with getattr(self, f"target_{which}_actor_params").to_module(module):
-            a = module.module(x)
-        if not self.target_noise:
-            return a
-        low, high = (getattr(self.problem, f"{which}_{side}").to(a) for side in ("low", "high"))
-        half = (high - low) / 2
-        clip = self.target_noise_clip
-        noise = (torch.randn_like(a) * self.target_noise).clamp(-clip, clip)
-        return torch.clamp(a + noise * half, low, high)
+            return module.module(x)
 
     def _critic_heads(self, x, u, d, target: bool = False) -> torch.Tensor:
         """``Q(x, u, d)``, or ``V(f(x, u, d))`` (``V(x)`` where ``u`` is ``None``): every ensemble
@@ -190,65 +159,37 @@ class MaxMinDDPGLoss(LossModule):
         with self.target_critic_params.to_module(self.critic):
             return self.critic.module.heads(*args)
 
-    @staticmethod
-    def _head(policy: bool) -> int:
-        """The index of the actors' head (``policy``) or of the set's value, on the heads dim."""
-        return 0 if policy else -1
-
-    def _target_step(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """The target actors' actions at ``x``."""
-        return self._act(x, "control", target=True), self._act(x, "disturbance", target=True)
-
-    def _bootstrap(self, x: torch.Tensor) -> torch.Tensor:
-        """``W'(f(x, pi_u'(x), pi_d'(x)))`` (``critic="value"``), or ``Q'(x, pi_u'(x), pi_d'(x))``
-        at the next state ``x`` (``critic="q"``), every head: ``[B, heads]``."""
-        value = self._critic_heads(x, *self._target_step(x), target=True)
-        return combine_members(value.transpose(-1, -2)).squeeze(-1)  # the lowest member, per head
-
     def _next_values(self, td: TensorDictBase) -> torch.Tensor:
-        if self.critic_type == "q":
-            return self._bootstrap(td.get(("next", *_tuple(self.tensor_keys.observation))))
-        return self._bootstrap(td.get(self.tensor_keys.observation))
-
-    def next_value(self, td: TensorDictBase, policy: bool = False) -> torch.Tensor:
-        """Target-network estimate of ``max_u min_d W(f(x, u, d))``, shape ``[B, 1]``
-        (``policy``: of the actors' head of a two-head critic)."""
-        return self._next_values(td)[..., self._head(policy)]
+        """The target networks' next value, every head, ``[B, 1, heads]``: ``W'(f(x, pi_u'(x),
+        pi_d'(x)))`` through the known dynamics (``critic="value"``), or ``Q'(x', pi_u'(x'),
+        pi_d'(x'))`` at the batch's next state ``x'`` (``critic="q"``); the lowest member of an
+        ensemble, per head."""
+        k = self.tensor_keys
+        x = td.get(("next", *_tuple(k.observation)) if self.critic_type == "q" else k.observation)
+        u, d = self._act(x, "control", target=True), self._act(x, "disturbance", target=True)
+        value = self._critic_heads(x, u, d, target=True)
+        return combine_members(value.transpose(-1, -2)).squeeze(-1)
 
     def targets(self, td: TensorDictBase) -> torch.Tensor:
-        """The stage's Bellman target at the batch for every head, ``[B, 1, heads]``:
-        ``target_steps`` backups along the target actors' path through ``f`` (one with
-        ``critic="q"``), bootstrapped from the target critic. One pass serves both heads of a
-        two-head critic: they share the path and the target critic's forward."""
+        """The stage's Bellman target at the batch for every head, ``[B, 1, heads]``: one backup
+        of the target networks' next value (:meth:`_next_values`). One pass serves both heads of
+        a two-head critic: they share the target critic's forward."""
         k = self.tensor_keys
         x = td.get(k.observation)
-        backups = [self.rule(x, td.get(k.target_margin), td.get(k.safety_margin), td.get(k.h_value, None))]
-        for _ in range(1, self.target_steps):
-            x = self.problem.step(x, *self._target_step(x))
-            backups.append(self.rule(x, self.problem.target_margin(x), self.problem.safety_margin(x)))
-        value = self._next_values(td) if self.target_steps == 1 else self._bootstrap(x)
-        for avoid, reach in reversed(backups):
-            value = bellman_target(
-                avoid[..., None], reach[..., None], value, self.gamma, self.rule.undiscounted
-            )
-        return value
-
-    def target(self, td: TensorDictBase, policy: bool = False) -> torch.Tensor:
-        """The set's target ``[B, 1]`` (``policy``: the actors' head's), see :meth:`targets`."""
-        return self.targets(td)[..., self._head(policy)]
+        avoid, reach = self.rule(x, td.get(k.target_margin), td.get(k.safety_margin), td.get(k.h_value, None))
+        return bellman_target(
+            avoid[..., None], reach[..., None], self._next_values(td), self.gamma, self.rule.undiscounted
+        )
 
     def values(self, td: TensorDictBase) -> torch.Tensor:
         """The online critic at the batch, ``[B, 1, members, heads]``: ``Q(x, u, d)`` of the stored
-        actions, or ``V(x)``."""
+        actions, or ``V(x)`` (the last head is the set's value; a two-head critic's first is the
+        actors')."""
         k = self.tensor_keys
         x = td.get(k.observation)
         if self.critic_type == "q":
             return self._critic_heads(x, td.get(k.control_action), td.get(k.disturbance_action))
         return self._critic_heads(x, None, None)
-
-    def value(self, td: TensorDictBase, policy: bool = False) -> torch.Tensor:
-        """The online critic's members, ``[B, 1, members]`` (``policy``: the actors' head)."""
-        return self.values(td)[..., self._head(policy)]
 
     # ----------------------------------------------------------------- losses
     def loss_value(self, td: TensorDictBase) -> tuple[torch.Tensor, dict]:
@@ -265,8 +206,6 @@ class MaxMinDDPGLoss(LossModule):
         delta = (w_pred - w_target).detach().abs()
         if self.policy_head:
             loss = loss + distance_loss(preds[..., 0], targets[..., 0], self.loss_function)
-        if self.td_weighted:
-            loss = loss * delta
         td.set(k.priority, delta.reshape(*td.shape, -1).mean(-1))
         weights = self._maybe_get_priority_weight(td)
         if weights is not None:
@@ -279,7 +218,8 @@ class MaxMinDDPGLoss(LossModule):
         u = self._act(x, "control")
         d = reverse_gradient(self._act(x, "disturbance"))
         with hold_out_net(self.critic):  # the critic is a fixed landscape for the actors
-            return -combine_members(self._critic_heads(x, u, d)[..., self._head(True)]).mean()
+            # the actors' head: the first (a two-head critic's plain value; the only one otherwise)
+            return -combine_members(self._critic_heads(x, u, d)[..., 0]).mean()
 
     def forward(self, td: TensorDictBase) -> TensorDict:
         loss_value, info = self.loss_value(td)

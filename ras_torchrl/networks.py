@@ -8,7 +8,7 @@
   (``[..., n]``), and the stage's value is their minimum (:func:`combine_members`): a state is
   claimed only where every member agrees (twin critics for ``n = 2``). With ``asinh_scale = c > 0``
   each member has two heads: the set's value, learned as ``asinh(W / c)`` and output as ``W``
-  (:class:`AsinhScale`), and a plain value for the actors (``policy_value``).
+  (:class:`AsinhScale`), and a plain value for the actors (the first head of :meth:`_Critic.heads`).
 
 Every network sees the state through :class:`StateFeatures`: coordinates scaled by the
 problem's sampling box to about [-1, 1], angles as (cos, sin).
@@ -164,9 +164,9 @@ class _Critic(nn.Module):
     ``n_extra`` more inputs, starting at ``init_value``, and the output scale.
 
     With ``asinh_scale > 0`` every member has two heads: the set's value ``W = c sinh(w)``
-    (``forward``) and a plain value for the actors (``policy_value``): the actors need the value's
-    slope away from the boundary, where ``W = c sinh(w)`` multiplies an error in ``w`` by about
-    ``|W| / c``. Without it, one head serves both.
+    (``forward``, the last of :meth:`heads`) and a plain value for the actors (the first): the
+    actors need the value's slope away from the boundary, where ``W = c sinh(w)`` multiplies an
+    error in ``w`` by about ``|W| / c``. Without it, one head serves both.
     """
 
     def __init__(
@@ -192,7 +192,7 @@ class _Critic(nn.Module):
         raise NotImplementedError
 
     def heads(self, *args) -> torch.Tensor:
-        """Every member's heads from one pass, ``[..., ensemble, heads]``: ``(policy_value, W)``
+        """Every member's heads from one pass, ``[..., ensemble, heads]``: ``(the actors' value, W)``
         with two heads, ``W`` with one (the last head is always the set's value)."""
         w = critic_members(self.net, self._inputs(*args), self.ensemble)
         if w.shape[-1] == 1:
@@ -202,10 +202,6 @@ class _Critic(nn.Module):
     def forward(self, *args) -> torch.Tensor:
         """The set's value, every member: ``[..., ensemble]``."""
         return self.heads(*args)[..., -1]
-
-    def policy_value(self, *args) -> torch.Tensor:
-        """The value the actors ascend and descend, every member: ``[..., ensemble]``."""
-        return self.heads(*args)[..., 0]
 
 
 class QCritic(_Critic):

@@ -26,7 +26,6 @@ from .checkpoint import (
     stage_checkpoint_path,
     write_json,
 )
-from .data import prioritized_replay_available
 from .evaluate import SetEvaluator, evaluate_claims
 from .export import check_formats, export_policy
 from .figures import learned_sets_figure
@@ -77,23 +76,8 @@ def validate(cfg: DictConfig) -> None:
             f"unknown algo.critic_loss.loss_function {algo.critic_loss.loss_function!r}; "
             f"valid: {', '.join(LOSS_FUNCTIONS)}"
         )
-    if algo.target_smoothing.noise < 0 or algo.target_smoothing.clip < 0:
-        raise ValueError("algo.target_smoothing.noise and .clip must be >= 0")
-    if not 0.0 <= algo.gamma_anneal_fraction <= 1.0:
-        raise ValueError(f"algo.gamma_anneal_fraction must be in [0, 1], got {algo.gamma_anneal_fraction}")
-    if algo.replay_buffer.prioritized and not prioritized_replay_available():
-        raise ValueError(
-            "algo.replay_buffer.prioritized=true needs torchrl's compiled segment trees, which do not "
-            f"load with torch {torch.__version__} (a torchrl wheel built for another torch); use false"
-        )
     if not algo.reach_scale > 0:
         raise ValueError(f"algo.reach_scale must be > 0, got {algo.reach_scale}")
-    if algo.target_steps < 1 or (algo.target_steps > 1 and algo.critic != "value"):
-        raise ValueError(f"algo.target_steps must be >= 1, and 1 with algo.critic=q; got {algo.target_steps}")
-    if not 0.0 <= algo.weight_average < 1.0:
-        raise ValueError(f"algo.weight_average must be in [0, 1), got {algo.weight_average}")
-    if algo.optim.lr_end_factor <= 0:
-        raise ValueError(f"algo.optim.lr_end_factor must be > 0, got {algo.optim.lr_end_factor}")
     for key in ("num_envs", "frames_per_batch", "updates_per_batch"):
         if algo.collector[key] < 1:
             raise ValueError(f"algo.collector.{key} must be >= 1, got {algo.collector[key]}")
@@ -117,9 +101,8 @@ def validate(cfg: DictConfig) -> None:
             raise ValueError(
                 f"algo.stages.{stage}.target_fraction must be in [0, 1], got {s.target_fraction}"
             )
-        for key in ("gamma", "gamma_start"):
-            if s.get(key) is not None and not 0.0 < s[key] < 1.0:
-                raise ValueError(f"algo.stages.{stage}.{key} must be in (0, 1) or null, got {s[key]}")
+        if s.get("gamma") is not None and not 0.0 < s.gamma < 1.0:
+            raise ValueError(f"algo.stages.{stage}.gamma must be in (0, 1) or null, got {s.gamma}")
         if not 0.0 < s.tau <= 1.0:
             raise ValueError(f"algo.stages.{stage}.tau must be in (0, 1], got {s.tau}")
         if not 1 <= s.batch_size <= algo.replay_buffer.size:

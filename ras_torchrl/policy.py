@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import torch
-from tensordict.nn import TensorDictModule
 from torch import nn
 
 from envs import Problem
 
 from .checkpoint import load_stage
-from .networks import CONTROL_ACTION, CONTROL_OBS, StageNetworks
+from .networks import StageNetworks
 from .targets import transform_hg
 
 
@@ -43,8 +42,3 @@ class SwitchingPolicy(nn.Module):
         # the switch is discrete: gradients (e.g. of a falsifier) flow through the actors only
         use_h = (self.hg(x.detach()) > 0).unsqueeze(-1)
         return torch.where(use_h, self.h_nets.control_policy(x), self.v_nets.control_policy(x))
-
-
-def make_switching_module(policy: SwitchingPolicy) -> TensorDictModule:
-    """``pi_RAS`` with the env's keys: ``("control", "observation") -> ("control", "action")``."""
-    return TensorDictModule(policy, in_keys=[CONTROL_OBS], out_keys=[CONTROL_ACTION])

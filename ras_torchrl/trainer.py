@@ -13,7 +13,6 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDict
-from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from torchrl.objectives import SoftUpdate
 from tqdm.auto import tqdm
 
@@ -46,14 +45,6 @@ def stage_network(cfg: DictConfig, stage: str) -> dict:
     override = OmegaConf.to_container(cfg.stages[stage].get("network") or {})
     mine = {k: v for k, v in override.items() if v is not None}
     return {"critic": cfg.critic, **OmegaConf.to_container(cfg.network), **mine}
-
-
-def annealed_gamma(start: float, end: float, progress: float) -> float:
-    """Discount schedule: ``1 - gamma`` moves geometrically from ``1 - start`` to ``1 - end`` as
-    ``progress`` goes from 0 to 1 (the effective horizon ``1 / (1 - gamma)`` grows by a constant
-    factor per update, as safety_rl's annealing towards 1)."""
-    s = min(max(progress, 0.0), 1.0)
-    return 1.0 - (1.0 - start) ** (1.0 - s) * (1.0 - end) ** s
 
 
 #: ``evaluator(nets) -> metrics``; ``metrics["score"]`` (higher is better) picks the best checkpoint
@@ -95,22 +86,12 @@ class StageTrainer:
         self.evaluator, self.logger = evaluator, logger
         self.provenance = dict(provenance or {})
         self.stage_cfg = cfg.stages[stage]
-        #: the stage's final discount (``stages.<stage>.gamma``, else ``algo.gamma``); it is
-        #: annealed from ``stages.<stage>.gamma_start`` over ``algo.gamma_anneal_fraction`` of the updates
+        #: the stage's discount: ``stages.<stage>.gamma``, else ``algo.gamma``
         self.gamma = float(self.stage_cfg.get("gamma") or cfg.gamma)
-        start = self.stage_cfg.get("gamma_start")
-        self.gamma_start = self.gamma if start is None else float(start)
         torch.manual_seed(seed)
         rule = TargetRule(stage, h_value, cfg.hg_threshold, cfg.reach_margin_form, cfg.reach_scale)
         self.nets = StageNetworks(problem, stage_network(cfg, stage), rule.initial_bound(problem))
         self.nets.to(self.device)
-        #: ``algo.weight_average``: an exponential moving average of the three networks' weights;
-        #: when on, the averaged networks are the stage's result (evaluated, checkpointed, used by
-        #: the next stages), and the online ones only train
-        decay = float(cfg.get("weight_average", 0.0))
-        self.averaged = (
-            AveragedModel(self.nets, multi_avg_fn=get_ema_multi_avg_fn(decay)) if decay > 0 else None
-        )
         self.loss = MaxMinDDPGLoss(
             self.nets.control,
             self.nets.disturbance,
@@ -118,12 +99,8 @@ class StageTrainer:
             rule,
             problem,
             cfg.critic,
-            self.gamma_start,
+            self.gamma,
             loss_function=cfg.critic_loss.loss_function,
-            td_weighted=cfg.critic_loss.td_weighted,
-            target_noise=cfg.target_smoothing.noise,
-            target_noise_clip=cfg.target_smoothing.clip,
-            target_steps=cfg.target_steps,
         ).to(self.device)
         self.target_updater = SoftUpdate(self.loss, tau=self.stage_cfg.tau)
         # torch.compile of the two loss computations (the backward passes and optimiser steps
@@ -147,11 +124,7 @@ class StageTrainer:
             seed,
         )
         self.policy = make_exploration_policy(self.env, self.nets.control, self.nets.disturbance, col.sigma)
-        rb = cfg.replay_buffer
-        self.prioritized = bool(rb.prioritized)
-        self.buffer = make_replay_buffer(
-            rb.size, self.stage_cfg.batch_size, self.device, rb.alpha if self.prioritized else None, rb.beta
-        )
+        self.buffer = make_replay_buffer(cfg.replay_buffer.size, self.stage_cfg.batch_size, self.device)
         self.updates, self.frames, self.train_seconds = 0, 0, 0.0
         self.best_score, self.done = -float("inf"), False
         self.last_metrics: dict = {}
@@ -174,8 +147,7 @@ class StageTrainer:
             "stage": self.stage,
             "problem": self.problem.describe(),
             "network_config": self.nets.config,
-            "networks": self.result.state_dict(),
-            "weight_average": None if self.averaged is None else self.averaged.state_dict(),
+            "networks": self.nets.state_dict(),
             "loss": self.loss.state_dict(),
             "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
             "counters": {"updates": self.updates, "frames": self.frames, "train_seconds": self.train_seconds},
@@ -193,14 +165,14 @@ class StageTrainer:
 
     def _restore(self, ckpt: dict) -> None:
         check_resumable(ckpt, self.cfg, self.stage)
+        # the online and target networks; entries of older versions (the averaged weights of
+        # algo.weight_average) are not read
         self.loss.load_state_dict(ckpt["loss"])
-        if self.averaged is not None:
-            if ckpt.get("weight_average") is None:
-                log.warning("stage %s: no averaged weights in the checkpoint; averaging restarts", self.stage)
-            else:
-                self.averaged.load_state_dict(ckpt["weight_average"])
         for k, o in self.optimizers.items():
+            lr = [group["lr"] for group in o.param_groups]  # the configured rates stay
             o.load_state_dict(ckpt["optimizers"][k])
+            for group, rate in zip(o.param_groups, lr):
+                group["lr"] = rate
         c = ckpt["counters"]
         self.updates, self.frames, self.train_seconds = c["updates"], c["frames"], c["train_seconds"]
         self.best_score, self.done = ckpt["best_score"], ckpt["done"]
@@ -263,11 +235,6 @@ class StageTrainer:
         self.batch_updates = ckpt["batch_updates"]
         return int(self.cfg.collector.updates_per_batch) - self.batch_updates
 
-    @property
-    def result(self) -> StageNetworks:
-        """The stage's networks: the averaged ones with ``algo.weight_average``, else the online ones."""
-        return self.nets if self.averaged is None else self.averaged.module
-
     def save(self, which: str = "last") -> Path:
         path = stage_checkpoint_path(self.run_dir, self.stage, which)
         if which == "last" and self.exact_resume:
@@ -287,37 +254,18 @@ class StageTrainer:
         for k in opt_names:
             self.optimizers[k].step()
 
-    def _schedule(self) -> None:
-        """Set the discount and the learning rates for the current update (derived from the update
-        count alone, so a resumed run follows the same schedule)."""
-        progress = self.updates / max(int(self.stage_cfg.updates), 1)
-        fraction = float(self.cfg.gamma_anneal_fraction)
-        self.loss.gamma.fill_(
-            annealed_gamma(self.gamma_start, self.gamma, progress / fraction if fraction > 0 else 1.0)
-        )
-        factor = 1.0 + (float(self.cfg.optim.lr_end_factor) - 1.0) * min(progress, 1.0)
-        for name, opt in self.optimizers.items():
-            base = self.cfg.optim.critic_lr if name == "critic" else self.cfg.optim.actor_lr
-            for group in opt.param_groups:
-                group["lr"] = base * factor
-
     def update(self) -> dict:
-        self._schedule()
         batch = self.buffer.sample().to(self.device)
         loss_value, info = self._loss_value(batch)
         if not torch.isfinite(loss_value):
             raise FloatingPointError(f"stage {self.stage}: non-finite critic loss at update {self.updates}")
         self._step(("critic",), loss_value)
-        if self.prioritized:
-            self.buffer.update_tensordict_priority(batch)  # the loss wrote each state's |TD error|
-        out = {"loss_value": loss_value.detach(), "gamma": self.loss.gamma.clone(), **info}
+        out = {"loss_value": loss_value.detach(), **info}
         if self.updates % self.cfg.optim.actor_update_interval == 0:
             loss_actor = self._loss_actor(batch)
             self._step(("control", "disturbance"), loss_actor)
             out["loss_actor"] = loss_actor.detach()
         self.target_updater.step()
-        if self.averaged is not None:
-            self.averaged.update_parameters(self.nets)
         self.updates += 1
         return out
 
@@ -327,9 +275,7 @@ class StageTrainer:
             return {}
         self.nets.eval()
         with torch.no_grad():
-            metrics = self.evaluator(self.result)
-            if self.averaged is not None:  # what the averaging buys, in the logs
-                metrics["online_score"] = self.evaluator(self.nets).get("score", float("nan"))
+            metrics = self.evaluator(self.nets)
         self.nets.train()
         self.last_metrics = metrics
         self._log({f"eval/{k}": v for k, v in metrics.items()})

@@ -14,11 +14,13 @@ import pytest
 import torch
 from cli import TINY_NETS
 from cli import run_cli as run
+from tensordict.nn import TensorDictModule
 
 from envs import get_problem
 from envs.torchrl_env import make_torchrl_env
 from ras_torchrl.checkpoint import load_checkpoint, save_checkpoint, stage_checkpoint_path
-from ras_torchrl.policy import SwitchingPolicy, make_switching_module
+from ras_torchrl.networks import CONTROL_ACTION, CONTROL_OBS
+from ras_torchrl.policy import SwitchingPolicy
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = [  # experiment=quick, smaller still
@@ -110,7 +112,7 @@ def test_stage_all_writes_checkpoints_metrics_and_grid_values(tmp_path):
     problem = get_problem("double_integrator")
     pi = SwitchingPolicy.from_run_dir(problem, tmp_path)
     env = make_torchrl_env("double_integrator", num_envs=8)
-    td = make_switching_module(pi)(env.reset())
+    td = TensorDictModule(pi, in_keys=[CONTROL_OBS], out_keys=[CONTROL_ACTION])(env.reset())
     assert td["control", "action"].shape == (8, 1, 1)
     assert (td["control", "action"].abs() <= 3).all()
 
@@ -353,16 +355,11 @@ def compose(overrides):
         ("eval.gradient.lr=0", "eval.gradient.lr must be > 0"),
         ("algo.network.ensemble=0", "algo.network.ensemble must be >= 1"),
         ("algo.critic_loss.loss_function=huber", "unknown algo.critic_loss.loss_function 'huber'"),
-        ("algo.stages.V.gamma_start=1.0", "algo.stages.V.gamma_start must be in (0, 1)"),
-        ("algo.optim.lr_end_factor=0", "algo.optim.lr_end_factor must be > 0"),
         ("algo.reach_scale=0", "algo.reach_scale must be > 0"),
         ("algo.network.asinh_scale=-1", "algo.network.asinh_scale must be >= 0"),
         ("algo.stages.V.network.asinh_scale=-1", "algo.stages.V.network.asinh_scale must be >= 0"),
         ("+algo.stages.RA.network.width=3", "algo.stages.RA.network: unknown keys ['width']"),
         ("+algo.stages.V.network.critic=q", "algo.stages.V.network: unknown keys ['critic']"),
-        ("algo.target_steps=0", "algo.target_steps must be >= 1"),
-        ("algo.critic=q algo.target_steps=2", "and 1 with algo.critic=q; got 2"),
-        ("algo.weight_average=1.0", "algo.weight_average must be in [0, 1)"),
         ("export.formats=[onnx,tflite]", "export.formats: unknown or empty"),
         ("export.check_states=1", "export.check_states must be >= 2"),
     ],
@@ -378,6 +375,28 @@ def test_bad_configs_fail_with_clear_messages(override, message):
     with pytest.raises(ValueError, match=re.escape(message)):
         validate(cfg)
         get_problem(cfg.env.name, **OmegaConf.to_container(cfg.env.overrides))
+
+
+@pytest.mark.parametrize(
+    "key",
+    [
+        "algo.critic_loss.td_weighted=true",
+        "algo.target_smoothing.noise=0.2",
+        "algo.weight_average=0.999",
+        "algo.target_steps=4",
+        "algo.stages.V.gamma_start=0.9",
+        "algo.gamma_anneal_fraction=0.5",
+        "algo.optim.lr_end_factor=0.1",
+        "algo.replay_buffer.prioritized=true",
+    ],
+)
+def test_removed_options_are_refused(key):
+    """Options measured and removed (issue #23): setting one is an error, not silently ignored."""
+    from hydra.errors import ConfigCompositionException
+
+    name = key.split("=")[0]
+    with pytest.raises(ConfigCompositionException, match=re.escape(f"Could not override '{name}'")):
+        compose([key])
 
 
 def test_stage_eval_checks_its_inputs_before_any_work(tmp_path):

@@ -12,9 +12,8 @@ from ras_torchrl.trainer import StageTrainer
 CONF = Path(__file__).resolve().parents[1] / "conf"
 
 
-def algo(updates: int, exact: bool, weight_average: float = 0.0):
+def algo(updates: int, exact: bool):
     cfg = OmegaConf.load(CONF / "algo" / "ddpg.yaml")
-    cfg.weight_average = weight_average
     cfg.network.actor_hidden, cfg.network.critic_hidden = [16], [32]
     cfg.collector.update(num_envs=8, frames_per_batch=64, updates_per_batch=4, init_random_frames=128)
     cfg.stages.H.update(updates=updates, batch_size=32, episode_steps=6)
@@ -26,12 +25,10 @@ class Interrupt(Exception):
     pass
 
 
-def interrupted_then_resumed(
-    run_dir: Path, exact: bool, stop_at: int = 14, total: int = 24, weight_average: float = 0.0
-) -> StageTrainer:
+def interrupted_then_resumed(run_dir: Path, exact: bool, stop_at: int = 14, total: int = 24) -> StageTrainer:
     """Train to ``total`` updates, killed after ``stop_at`` (last checkpoint at 12, mid-batch)."""
     p = get_problem("double_integrator")
-    first = StageTrainer(p, "H", algo(total, exact, weight_average), run_dir, seed=3)
+    first = StageTrainer(p, "H", algo(total, exact), run_dir, seed=3)
     update = first.update
 
     def dying_update():
@@ -42,24 +39,23 @@ def interrupted_then_resumed(
     first.update = dying_update
     with pytest.raises(Interrupt):
         first.train()
-    again = StageTrainer(p, "H", algo(total, exact, weight_average), run_dir, seed=3, resume=True)
+    again = StageTrainer(p, "H", algo(total, exact), run_dir, seed=3, resume=True)
     assert again.updates == 12
     again.train()
     return again
 
 
-@pytest.mark.parametrize("exact, weight_average", [(True, 0.0), (False, 0.0), (True, 0.9)])
-def test_exact_resume_is_the_same_run(tmp_path, exact, weight_average):
+@pytest.mark.parametrize("exact", [True, False])
+def test_exact_resume_is_the_same_run(tmp_path, exact):
     torch.manual_seed(0)
     p = get_problem("double_integrator")
-    straight = StageTrainer(p, "H", algo(24, exact, weight_average), tmp_path / "a", seed=3)
+    straight = StageTrainer(p, "H", algo(24, exact), tmp_path / "a", seed=3)
     straight.train()
-    resumed = interrupted_then_resumed(tmp_path / "b", exact, weight_average=weight_average)
+    resumed = interrupted_then_resumed(tmp_path / "b", exact)
     assert resumed.updates == straight.updates == 24
-    same = [  # the online networks and, with weight averaging, the averaged ones (the result)
+    same = [
         torch.equal(a, b)
-        for one, other in ((straight.nets, resumed.nets), (straight.result, resumed.result))
-        for a, b in zip(one.state_dict().values(), other.state_dict().values())
+        for a, b in zip(straight.nets.state_dict().values(), resumed.nets.state_dict().values())
     ]
     if exact:
         assert all(same) and resumed.frames == straight.frames
@@ -68,34 +64,30 @@ def test_exact_resume_is_the_same_run(tmp_path, exact, weight_average):
         assert not all(same) and not (tmp_path / "b" / "checkpoints" / "H_buffer").exists()
 
 
-def test_weight_average_is_the_moving_average_of_the_online_networks(tmp_path):
-    """``algo.weight_average``: after every update W_avg <- d W_avg + (1 - d) W; the averaged
-    networks are what the checkpoints hold, the evaluator sees, and the next stages load."""
-    decay = 0.8
-    trainer = StageTrainer(get_problem("double_integrator"), "H", algo(10, False, decay), tmp_path, seed=3)
-    trainer.evaluator = lambda nets: {"score": float(nets is trainer.result)}
-    trainer.cfg.train.eval_interval = 5
-    expected, update = None, trainer.update
-
-    def tracked_update():
-        nonlocal expected
-        out = update()
-        online = {k: v.clone() for k, v in trainer.nets.state_dict().items()}
-        if expected is None:
-            expected = online
-        else:
-            expected = {k: decay * expected[k] + (1 - decay) * online[k] for k in online}
-        return out
-
-    trainer.update = tracked_update
-    trainer.train()
-    result = trainer.result.state_dict()
-    for k, v in expected.items():
-        torch.testing.assert_close(result[k], v)
-    assert not all(torch.equal(result[k], v) for k, v in trainer.nets.state_dict().items())
-    assert trainer.last_metrics == {"score": 1.0, "online_score": 0.0}  # both were evaluated
-    saved = torch.load(tmp_path / "checkpoints" / "H_last.pt")["networks"]
-    assert all(torch.equal(saved[k], v) for k, v in result.items())
+def test_a_checkpoint_with_entries_of_removed_options_still_resumes(tmp_path):
+    """A last checkpoint of an older version (the averaged weights of ``algo.weight_average``, the
+    learning rates left by ``algo.optim.lr_end_factor``) resumes on its online networks, at the
+    configured rates, and its entries are not read."""
+    p = get_problem("double_integrator")
+    StageTrainer(p, "H", algo(12, False), tmp_path, seed=3).train()
+    path = tmp_path / "checkpoints" / "H_last.pt"
+    ckpt = torch.load(path, weights_only=False)
+    online = {k: v.clone() for k, v in ckpt["networks"].items()}
+    ckpt["weight_average"] = {"n_averaged": torch.tensor(12)}
+    ckpt["networks"] = {k: v + 1 for k, v in online.items()}  # the averaged networks were the result
+    for state in ckpt["optimizers"].values():
+        for group in state["param_groups"]:
+            group["lr"] *= 0.1
+    torch.save(ckpt, path)
+    more = StageTrainer(p, "H", algo(16, False), tmp_path, seed=3, resume=True)
+    assert more.updates == 12
+    for k, v in more.nets.state_dict().items():  # from the loss's entry: the online networks
+        assert torch.equal(v, online[k]), k
+    rates = {k: [g["lr"] for g in o.param_groups] for k, o in more.optimizers.items()}
+    cfg = algo(16, False).optim
+    assert rates == {"critic": [cfg.critic_lr], "control": [cfg.actor_lr], "disturbance": [cfg.actor_lr]}
+    more.train()
+    assert more.updates == 16 and "weight_average" not in torch.load(path, weights_only=False)
 
 
 def test_a_stage_network_key_overrides_algo_network_for_that_stage_only(tmp_path):

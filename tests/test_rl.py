@@ -54,6 +54,16 @@ def batch(problem, x, u=None, d=None, x_next=None):
     )
 
 
+def next_value(problem, nets, td):
+    """The next value of the loss's one-step target while its target networks are still the online
+    ones (as built, before a soft update): ``V(f(x, pi_u(x), pi_d(x)))``, or ``Q(x', pi_u(x'),
+    pi_d(x'))`` at the batch's next state, the lowest member of an ensemble, ``[B, 1]``."""
+    if nets.critic_type == "q":
+        return nets.value()(td["next", "control", "observation"][:, 0])
+    x = td["control", "observation"][:, 0]
+    return nets.value()(problem.step(x, nets.control_policy(x), nets.disturbance_policy(x)))
+
+
 class Const(nn.Module):
     """A stand-in value function: ``x -> c(x)`` from a lookup on the first coordinate."""
 
@@ -161,9 +171,9 @@ def test_stage_v_labels_h_in_the_buffer_and_its_targets_use_the_label():
     nn.init.normal_(nets.critic.module.net[-1].weight)
     loss = MaxMinDDPGLoss(nets.control, nets.disturbance, nets.critic, TargetRule("V", h), p, "value")
     with torch.no_grad():
-        labelled = loss.target(frames)
+        labelled = loss.targets(frames)
         assert calls == [256]  # the label served: no stage-H forward
-        unlabelled = loss.target(frames.exclude(H_VALUE))
+        unlabelled = loss.targets(frames.exclude(H_VALUE))
     assert calls == [256, 256]
     torch.testing.assert_close(labelled, unlabelled)
     _, reach = loss.rule(*margins(frames))
@@ -180,7 +190,8 @@ def test_critic_loss_fits_the_bellman_target(critic):
     td = batch(p, x, u=p.sample_low.new_ones(256, 1), d=-p.sample_low.new_ones(256, 1))
     with torch.no_grad():
         a, r = loss.rule(*margins(td))
-        target = bellman_target(a, r, loss.next_value(td), 0.95, loss.rule.undiscounted)  # target nets fixed
+        target = bellman_target(a, r, next_value(p, nets, td), 0.95, loss.rule.undiscounted)
+        torch.testing.assert_close(loss.targets(td)[..., -1], target)  # target nets fixed from here
     opt = torch.optim.Adam(nets.critic.parameters(), lr=3e-3)
     first = None
     for _ in range(300):
@@ -190,36 +201,8 @@ def test_critic_loss_fits_the_bellman_target(critic):
         lc.backward()
         opt.step()
     with torch.no_grad():
-        final = (loss.value(td) - target[:, None]).pow(2).mean().item()  # value: [B, members]
+        final = (loss.values(td)[..., -1] - target[:, None]).pow(2).mean().item()  # [B, members]
     assert final < 0.05 * first
-
-
-@pytest.mark.parametrize("stage", ["H", "RA"])
-def test_k_step_target_is_the_one_step_target_of_the_next_state_backed_up(stage):
-    """``target_steps=k``: ``y_k(x) = min(avoid(x), max(reach(x), gamma * y_{k-1}(x')))`` with
-    ``x' = f(x, pi_u'(x), pi_d'(x))``, down to the target critic's ``y_1``."""
-    torch.manual_seed(0)
-    p = get_problem("double_integrator")
-    nets = StageNetworks(p, {"critic": "value", **NET}, init_value=0.3)
-    rule = TargetRule(stage, reach_margin_form=False)
-    losses = {
-        k: MaxMinDDPGLoss(nets.control, nets.disturbance, nets.critic, rule, p, "value", 0.9, target_steps=k)
-        for k in (1, 2, 3)
-    }
-    for k in (2, 3):  # same target networks as the one-step loss
-        losses[k].load_state_dict(losses[1].state_dict())
-    x = p.sample(512, generator=torch.Generator().manual_seed(2))
-    td = batch(p, x)
-    with torch.no_grad():
-        x_next = p.step(x[:, None], *losses[1]._target_step(x[:, None]))[:, 0]
-        avoid, reach = rule(*margins(td))
-        for k in (2, 3):
-            ahead = losses[k - 1].target(batch(p, x_next))
-            expected = bellman_target(avoid, reach, ahead, 0.9, rule.undiscounted)
-            torch.testing.assert_close(losses[k].target(td), expected)
-        assert not torch.allclose(losses[3].target(td), losses[1].target(td))  # it looks further
-    with pytest.raises(ValueError, match="1 with critic 'q'"):
-        MaxMinDDPGLoss(nets.control, nets.disturbance, nets.critic, rule, p, "q", target_steps=2)
 
 
 @pytest.mark.parametrize("critic", ["q", "value"])
@@ -333,7 +316,11 @@ def test_critic_ensemble_value_is_its_lowest_member():
         torch.testing.assert_close(nets.value()(x), members.min(-1, keepdim=True).values)
         loss = MaxMinDDPGLoss(nets.control, nets.disturbance, nets.critic, TargetRule("H"), p, critic)
         td = batch(p, x)  # agent dim 1
-        assert loss.value(td).shape == (64, 1, 2) and loss.next_value(td).shape == (64, 1)
+        assert loss.values(td).shape == (64, 1, 2, 1) and loss.targets(td).shape == (64, 1, 1)
+        with torch.no_grad():  # the target bootstraps from the lowest member
+            a, r = loss.rule(*margins(td))
+            expected = bellman_target(a, r, next_value(p, nets, td), 0.95, loss.rule.undiscounted)
+            torch.testing.assert_close(loss.targets(td)[..., -1], expected)
 
 
 @pytest.mark.parametrize("critic", ["q", "value"])
@@ -360,61 +347,40 @@ def test_asinh_critic_keeps_the_sign_and_regresses_in_asinh_space(critic, tmp_pa
     td = batch(p, x, x_next=p.step(x, torch.zeros(256, 1), torch.zeros(256, 1)))
     value, info = loss.loss_value(td)
     with torch.no_grad():
-        set_loss = (torch.asinh(loss.value(td) / c) - torch.asinh(loss.target(td)[:, None] / c)).pow(2)
-        policy_loss = (loss.value(td, policy=True) - loss.target(td, policy=True)[:, None]).pow(2)
+        values, targets = loss.values(td), loss.targets(td)[:, :, None]  # heads: (actors', set's)
+        assert values.shape == (256, 1, 1, 2) and targets.shape == (256, 1, 1, 2)
+        set_loss = (torch.asinh(values[..., -1] / c) - torch.asinh(targets[..., -1] / c)).pow(2)
+        policy_loss = (values[..., 0] - targets[..., 0]).pow(2)
         torch.testing.assert_close(value, (set_loss + policy_loss).mean())
-        assert not torch.allclose(loss.value(td, policy=True), loss.value(td))  # two heads
+        assert not torch.allclose(values[..., 0], values[..., -1])  # two heads
         # the actors ascend the plain head, not the set's
         x_ = td["control", "observation"]
         u, d = nets.control_policy(x_), nets.disturbance_policy(x_)
         args = (p.step(x_, u, d),) if critic == "value" else (x_, u, d)
-        torch.testing.assert_close(loss.loss_actor(td), -nets.critic.module.policy_value(*args).mean())
+        torch.testing.assert_close(loss.loss_actor(td), -nets.critic.module.heads(*args)[..., 0].mean())
     # the config travels with the checkpoint; an older one without the key loads as c = 0
     assert StageNetworks.normalise({"critic": critic, **NET})["asinh_scale"] == 0.0
     again = StageNetworks.from_checkpoint(p, {"network_config": nets.config, "networks": nets.state_dict()})
     torch.testing.assert_close(again.value()(x), nets.value()(x))
 
 
-def test_td_weighted_loss_and_target_smoothing():
+def test_critic_loss_is_the_mean_squared_td_error():
     torch.manual_seed(0)
     p = get_problem("harvester")
     nets = StageNetworks(p, {"critic": "value", **NET})
     nn.init.normal_(nets.critic.module.net[-1].weight)
     td = batch(p, p.sample(256, generator=torch.Generator().manual_seed(3)))
     plain = MaxMinDDPGLoss(nets.control, nets.disturbance, nets.critic, TargetRule("H"), p, "value")
-    weighted = MaxMinDDPGLoss(
-        nets.control, nets.disturbance, nets.critic, TargetRule("H"), p, "value", td_weighted=True
-    )
     with torch.no_grad():
         a, r = plain.rule(*margins(td))
-        delta = plain.value(td).squeeze(-1) - bellman_target(a, r, plain.next_value(td), 0.95, "positive")
+        delta = plain.values(td)[..., -1].squeeze(-1) - bellman_target(
+            a, r, next_value(p, nets, td), 0.95, "positive"
+        )
         torch.testing.assert_close(plain.loss_value(td)[0], delta.pow(2).mean())
-        torch.testing.assert_close(weighted.loss_value(td)[0], delta.abs().pow(3).mean())
-    smooth = MaxMinDDPGLoss(
-        nets.control, nets.disturbance, nets.critic, TargetRule("H"), p, "value", target_noise=5.0
-    )
-    x = td.get(("control", "observation"))
-    clean = plain._act(x, "control", target=True)
-    noisy = smooth._act(x, "control", target=True)
-    half = (p.control_high - p.control_low) / 2
-    assert (noisy >= p.control_low).all() and (noisy <= p.control_high).all()
-    assert ((noisy - clean).abs() <= 0.5 * half + 1e-6).all()  # clipped at half the half-width
-    assert (noisy - clean).abs().mean() > 0.1 * half.mean()
     with pytest.raises(ValueError, match="valid: l2, l1, smooth_l1"):
         MaxMinDDPGLoss(
             nets.control, nets.disturbance, nets.critic, TargetRule("H"), p, "value", loss_function="x"
         )
-
-
-def test_discount_schedule_moves_one_minus_gamma_geometrically():
-    from ras_torchrl.trainer import annealed_gamma
-
-    assert annealed_gamma(0.9, 0.99, 0.0) == pytest.approx(0.9)
-    assert annealed_gamma(0.9, 0.99, 1.0) == pytest.approx(0.99)
-    assert annealed_gamma(0.9, 0.99, 7.0) == pytest.approx(0.99)  # held after the anneal
-    assert annealed_gamma(0.9, 0.99, 0.5) == pytest.approx(1 - (0.1 * 0.01) ** 0.5)
-    values = [annealed_gamma(0.9, 0.99, s / 10) for s in range(11)]
-    assert values == sorted(values)
 
 
 def test_loss_keys_plug_in_another_layout_and_write_the_td_error():
@@ -454,28 +420,6 @@ def test_loss_keys_plug_in_another_layout_and_write_the_td_error():
     torch.testing.assert_close(other["prio"], td["td_error"])
     with pytest.raises(ValueError, match="not an accepted tensordict key"):
         loss.set_keys(reward="r")
-
-
-def test_prioritized_replay_takes_the_written_td_error():
-    from ras_torchrl.data import make_replay_buffer, prioritized_replay_available
-
-    if not prioritized_replay_available():
-        pytest.skip("torchrl's compiled segment trees do not load against this torch build")
-    torch.manual_seed(0)
-    p = get_problem("double_integrator")
-    nets = StageNetworks(p, {"critic": "value", **NET})
-    nn.init.normal_(nets.critic.module.net[-1].weight)
-    loss = MaxMinDDPGLoss(nets.control, nets.disturbance, nets.critic, TargetRule("RA"), p, "value")
-    buffer = make_replay_buffer(1000, 64, "cpu", alpha=1.0, beta=0.4)
-    buffer.extend(batch(p, p.sample(128, generator=torch.Generator().manual_seed(4))))
-    sample = buffer.sample()
-    assert "priority_weight" in sample.keys()
-    loss.loss_value(sample)
-    buffer.update_tensordict_priority(sample)  # the written |TD error| becomes the priority
-    i = int(sample["index"][0])
-    assert buffer.sampler._sum_tree[i] == pytest.approx(
-        float(sample["td_error"][0]) + buffer.sampler._eps, rel=1e-3
-    )
 
 
 def test_run_dir_of_inverts_the_checkpoint_layout(tmp_path):
