@@ -3,7 +3,7 @@
 # (shared/reference/ANCHORS.md): Q critic, actor 512x3, critic 512x4 LeakyReLU, batch 512 (H) /
 # 256 (V), 100 epochs x 40,000 env steps, 16 envs, 2 gradient steps per 16 env steps, replay
 # 40,000, episodes 500 (H) / 100 (V) steps, actor lr 1e-4, critic lr 1e-3.
-# About 500,000 updates per stage: ~14 h per stage on a 2-core CPU; meant for a GPU (device=cuda).
+# About 500,000 updates per stage: meant for a GPU (device=cuda); on a CPU: docs/usage.md.
 defaults:
   - override /env: harvester
 preset_env: harvester
