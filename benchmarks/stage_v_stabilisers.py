@@ -76,7 +76,7 @@ def main() -> None:
                 "threads=1",
                 f"h_checkpoint={args.h_checkpoint}",
                 f"algo.stages.V.updates={args.updates}",
-                "algo.train.progress_bar=false",
+                "progress_bar=false",
                 f"hydra.run.dir={run_dir}",
                 *args.common,
                 *VARIANTS[name],

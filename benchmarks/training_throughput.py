@@ -45,7 +45,6 @@ def algo_config(problem: str, critic: str, updates: int, compile_: bool = False,
     cfg.compile = compile_
     cfg.stages[stage].updates = updates
     cfg.collector.init_random_frames = cfg.stages[stage].batch_size
-    cfg.train.progress_bar = False
     cfg.train.checkpoint_interval = 10**9
     return cfg
 

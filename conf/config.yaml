@@ -26,6 +26,9 @@ preset_env: null
 device: cpu  # or cuda
 # torch intra-op threads (null: torch's default, one per core); use 1 per process in parallel sweeps
 threads: null
+# tqdm bars: auto (on a terminal only: off in SLURM, Docker and CI logs, and with TQDM_DISABLE=1),
+# true or false. Every evaluation of a stage also logs a line: update, updates/s, score, time left
+progress_bar: auto
 # continue an interrupted run: point hydra.run.dir at its run directory and set resume=true
 resume: false
 # where finished stages come from when this run does not train them (checkpoint file or run dir);
@@ -64,7 +67,6 @@ eval:
     final_steps: 1     # the last states whose g enters the robustness (1: the protocol's RAS task)
     batch: 1024        # trajectories per forward/backward pass (bounds the memory)
   plot_counterexamples: 16  # strongest-adversary counterexamples re-rolled and plotted in report.md
-  progress_bar: true        # tqdm bars per policy and adversary
   # set quality during training (picks the best checkpoint): rollouts when there is no grid
   train_states: 1000
   train_steps: 200
@@ -76,9 +78,8 @@ eval:
 export:
   formats: [onnx, torch_export]  # onnx: .onnx (ONNX Runtime and other engines); torch_export: .pt2
   check_states: 10000  # states (half inside T) where every file is compared with the Python policy
-  # largest |difference| accepted; beyond it the export fails (figures in export.json). Export bugs
-  # give 1e-2 or more; float32 rounding alone up to about 2e-5 (the Python policy differs from
-  # itself by up to 1e-5 between batch sizes on the trained VTOL), so 1e-4 flags only the former
+  # largest |difference| accepted; beyond it the export fails (figures in export.json). 1e-4 lies
+  # between float32 rounding and what an export bug gives (measurements: docs/usage.md, "Export")
   tolerance: 1.0e-4
 
 hydra:
@@ -86,7 +87,14 @@ hydra:
     dir: outputs/${env.name}/${stage}/${now:%Y-%m-%d_%H-%M-%S}
   sweep:
     dir: multirun/${now:%Y-%m-%d_%H-%M-%S}
-    subdir: ${hydra.job.num}  # the overrides of each job are in <subdir>/.hydra/overrides.yaml
+    # <job number>_<the overrides the sweep varies>, e.g. 3_seed=1,algo.stages.V.tau=0.02
+    # (ras_torchrl/sweep.py); every override of a job is in <subdir>/.hydra/overrides.yaml
+    subdir: ${ras_sweep_subdir:${hydra.job.num},${hydra.sweep.dir},${hydra.overrides.task}}
+  # at the end of a multirun, <sweep dir>/summary.md and summary.json: mean and standard error of
+  # each figure of metrics.json over the seeds of each setting (ras_torchrl.sweep.SweepCallback)
+  callbacks:
+    sweep:
+      _target_: ras_torchrl.sweep.SweepCallback
   job:
     chdir: false
     name: ras_torchrl  # the run directory's log: ras_torchrl.log

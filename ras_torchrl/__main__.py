@@ -15,6 +15,9 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 import envs
 
+from . import progress
+from .sweep import job_identity  # also registers the ras_sweep_subdir resolver (hydra.sweep.subdir)
+
 log = logging.getLogger("ras_torchrl")
 # the configs: ras_torchrl/conf in an installed wheel, conf/ next to the package in a checkout
 _HERE = Path(__file__).resolve().parent
@@ -68,6 +71,7 @@ def main(cfg: DictConfig) -> float | None:
     the stage's best set-quality score; ``None`` for ``algo=tabular`` and ``stage=export``)."""
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     check_preset(cfg)
+    progress.check(cfg.progress_bar)
     if cfg.get("threads") is not None:
         if isinstance(cfg.threads, bool) or not isinstance(cfg.threads, int) or cfg.threads < 1:
             raise ValueError(
@@ -83,14 +87,14 @@ def main(cfg: DictConfig) -> float | None:
         from ras_torchrl.tabular.run import run
 
         save_config(cfg, run_dir)
-        run(problem, cfg.algo, run_dir, cfg.env.get("slice"))
+        run(problem, cfg.algo, run_dir, cfg.env.get("slice"), progress=cfg.progress_bar)
         result = None
     elif cfg.algo.name == "ddpg":
         from ras_torchrl.pipeline import Pipeline, objective
 
         pipeline = Pipeline(cfg, problem, run_dir)  # checks the config and the run directory first
         save_config(cfg, run_dir)
-        result = objective(cfg.stage, pipeline.run())
+        result = objective(cfg.stage, pipeline.run(job_identity(cfg)))
     else:
         raise ValueError(f"unknown algo {cfg.algo.name!r}; valid: ddpg, tabular")
     log.info("run directory: %s", run_dir)

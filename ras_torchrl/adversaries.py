@@ -25,13 +25,13 @@ import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.objectives import SoftUpdate
-from tqdm.auto import tqdm
 
 from envs import Problem
 
 from .data import make_collector, make_env, make_exploration_policy, make_replay_buffer, transitions
 from .loss import MaxMinDDPGLoss
 from .networks import CONTROL_ACTION, CONTROL_OBS, make_critic, make_disturbance_actor
+from .progress import bar as progress_bar
 from .rollout import ras_task_success, reached_target, rollout
 from .targets import TargetRule, transform_hg
 
@@ -83,7 +83,7 @@ def play(
     """Roll ``control`` out against ``disturbance`` (a closed-loop policy or an :class:`OpenLoop`),
     recording the disturbance played (clipped to the box, as the dynamics do)."""
     played = []
-    bar = tqdm(total=steps, desc=desc, disable=not progress, leave=False, dynamic_ncols=True)
+    bar = progress_bar(progress, total=steps, desc=desc, leave=False)
 
     def recorded(x):
         d = problem.clip_disturbance(disturbance(x))
@@ -246,7 +246,7 @@ def train_best_response(
     stage-H actor inside that kernel (``H_g > 0``, same threshold as the run) and the stage-V actor
     elsewhere, as ``pi_RAS`` switches. Value critics (targets through the known dynamics)."""
     module = TensorDictModule(FrozenControl(control), in_keys=[CONTROL_OBS], out_keys=[CONTROL_ACTION])
-    bar = tqdm(total=2 * settings.updates, desc=desc, disable=not progress, leave=False, dynamic_ncols=True)
+    bar = progress_bar(progress, total=2 * settings.updates, desc=desc, leave=False)
     try:
         h_actor, h_critic = _fit_disturbance(problem, module, "H", TargetRule("H"), settings, device, bar)
         h_value = h_critic.module
@@ -343,7 +343,7 @@ def gradient_falsify(
     best_rob = torch.full((b,), torch.inf, device=device)
     failed = torch.zeros(b, dtype=torch.bool, device=device) if first is None else ~first.success
     chunk_size = max(1, s.batch // s.restarts)
-    bar = tqdm(range(s.iterations), desc=desc, disable=not progress, leave=False, dynamic_ncols=True)
+    bar = progress_bar(progress, iterable=range(s.iterations), desc=desc, leave=False)
     for it in bar:
         active = (~failed).nonzero().squeeze(1)
         if not len(active):

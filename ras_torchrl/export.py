@@ -7,7 +7,8 @@ Runtime and other ONNX engines; ``torch_export``: ``.pt2``, a ``torch.export`` p
   the stage-H value it needs inside (``pi_H`` where ``H_g > 0``, ``pi_V`` elsewhere);
 - ``values``: ``state -> (H, H_g, V)``, each ``[B]``, for monitoring (``H`` is the stage-H critic in
   margin form: its sign is the kernel's, the paper's ``H`` is ``min(H, 0)``);
-- ``export.json``: names, shapes, action box, sources, and the parity of every file against the
+- ``export.json``: the state, control and disturbance names in order, shapes, the action box, the
+  ONNX opset, the package and torch versions, sources, and the parity of every file against the
   Python policy, measured when it was written on states from both sides of the switch.
 
 The batch size ``B`` is dynamic. Everything is float32.
@@ -26,6 +27,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from . import __version__
 from .checkpoint import atomic_write, write_json
 from .data import sample_where
 from .policy import SwitchingPolicy
@@ -128,7 +130,8 @@ def _onnx_translations() -> dict:
     return {torch.ops.aten.hypot.default: hypot, torch.ops.prims.hypot.default: hypot}
 
 
-def _save_onnx(program: torch.export.ExportedProgram, example, outputs, path: Path) -> None:
+def _save_onnx(program: torch.export.ExportedProgram, example, outputs, path: Path) -> int:
+    """Write the ONNX translation of ``program`` to ``path``; returns its ONNX opset."""
     try:
         with _quiet():
             onnx_program = torch.onnx.export(
@@ -146,7 +149,9 @@ def _save_onnx(program: torch.export.ExportedProgram, example, outputs, path: Pa
             "An op of the networks or of the problem's margins has no ONNX form; "
             "export.formats=[torch_export] still writes the .pt2 program"
         ) from exc
-    atomic_write(path, lambda f: f.write(onnx_program.model_proto.SerializeToString()))
+    proto = onnx_program.model_proto
+    atomic_write(path, lambda f: f.write(proto.SerializeToString()))
+    return next(o.version for o in proto.opset_import if o.domain in ("", "ai.onnx"))
 
 
 def _arrays(out) -> list[np.ndarray]:
@@ -196,6 +201,9 @@ def export_policy(
     hg = reference["values"][1]
     info = {
         "problem": problem.name,
+        "state_names": list(problem.state_names),  # the input's columns, in order
+        "control_names": list(problem.control_names),  # pi_ras's output columns
+        "disturbance_names": list(problem.disturbance_names),
         "input": {"name": INPUT, "shape": ["batch", problem.state_dim], "dtype": "float32"},
         "outputs": {name: list(outs) for name, outs in OUTPUTS.items()},
         "action_low": problem.control_low.tolist(),
@@ -210,6 +218,7 @@ def export_policy(
         # each pi_ras file on the noise floor's own states (like for like with python_batch_noise)
         "parity_on_noise_states": {},
         "torch": torch.__version__,
+        "ras_torchrl": __version__,
         "sources": sources or {},
     }
     example = x[:16]
@@ -220,7 +229,7 @@ def export_policy(
             if fmt == "torch_export":
                 atomic_write(path, lambda f, p=program: torch.export.save(p, f))
             else:
-                _save_onnx(program, example, OUTPUTS[name], path)
+                info["onnx_opset"] = _save_onnx(program, example, OUTPUTS[name], path)
             info["files"][f"{name}_{fmt}"] = path.name
             if fmt == "onnx" and importlib.util.find_spec("onnxruntime") is None:
                 log.warning("onnxruntime is not installed: %s is not checked", path.name)

@@ -215,7 +215,7 @@ class Pipeline:
                 grid,
                 gamma=self.cfg.algo.gamma,
                 device=self.device,
-                progress=grid.progress and self.cfg.algo.train.progress_bar,
+                progress=self.cfg.progress_bar,
             )
             log.info("tabular reference solved in %.1f s", time.perf_counter() - start)
         return self._reference
@@ -275,6 +275,7 @@ class Pipeline:
             logger=logger,
             resume=self.cfg.resume,
             provenance=provenance,
+            progress=self.cfg.progress_bar,
         )
         best = trainer.train()
         self.save_metrics(
@@ -332,7 +333,7 @@ class Pipeline:
                 ),
                 truth=self.grid_ras_set(),
                 plotted=e.plot_counterexamples,
-                progress=e.progress_bar,
+                progress=self.cfg.progress_bar,
             )
             log.info("eval: claims done in %.1f s", time.perf_counter() - start)
             torch.save(counterexamples, self.run_dir / "counterexamples.pt")
@@ -425,15 +426,20 @@ class Pipeline:
             device=self.device,
         )
 
-    def run(self) -> dict:
-        plan = PLANS[self.cfg.stage]
+    def run(self, identity: dict | None = None) -> dict:
+        """Run the plan of ``stage=``, logged as one run (``identity``: its name, group, job type
+        and tags, :func:`ras_torchrl.sweep.job_identity`), finished when the plan ends or fails."""
         hparams = OmegaConf.to_container(self.cfg, resolve=True)  # the run's config, as hyperparameters
-        logger = make_logger(self.cfg.logger, self.run_dir, f"{self.problem.name}_{self.cfg.stage}", hparams)
-        for stage in plan:
-            if stage == "eval":
-                self.evaluate()
-            elif stage == "export":
-                self.export()
-            else:
-                self.train_stage(stage, logger)
+        exp_name = f"{self.problem.name}_{self.cfg.stage}"
+        with make_logger(
+            self.cfg.logger, self.run_dir, exp_name, hparams, resume=self.cfg.resume, **(identity or {})
+        ) as logger:
+            for stage in PLANS[self.cfg.stage]:
+                if stage == "eval":
+                    self.evaluate()
+                elif stage == "export":
+                    self.export()
+                else:
+                    self.train_stage(stage, logger)
+            logger.log_results(self.run_dir, self.problem, self.metrics)
         return self.metrics

@@ -14,7 +14,6 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDict
 from torchrl.objectives import SoftUpdate
-from tqdm.auto import tqdm
 
 from envs import Problem
 
@@ -22,6 +21,7 @@ from .checkpoint import load_checkpoint, save_checkpoint, stage_checkpoint_path,
 from .data import make_collector, make_env, make_exploration_policy, make_replay_buffer, transitions
 from .loss import MaxMinDDPGLoss
 from .networks import StageNetworks
+from .progress import bar as progress_bar
 from .targets import TargetRule
 
 log = logging.getLogger(__name__)
@@ -61,9 +61,10 @@ class StageTrainer:
         run_dir: the run directory.
         h_value: stage V only: the frozen stage-H value labelling ``H_g`` in batch.
         evaluator: set-quality metrics, run every ``train.eval_interval`` updates.
-        logger: a TorchRL logger or ``None``.
+        logger: a :class:`ras_torchrl.logger.RunLogger` or ``None``.
         resume: continue from ``{stage}_last.pt`` if it exists.
         provenance: plain data stored in the checkpoints (e.g. the stage-H checkpoint of stage V).
+        progress: the ``progress_bar`` setting (``auto``: a bar on a terminal only).
     """
 
     def __init__(
@@ -80,10 +81,12 @@ class StageTrainer:
         logger=None,
         resume: bool = False,
         provenance: dict | None = None,
+        progress="auto",
     ):
         self.problem, self.stage, self.cfg = problem, stage, cfg
         self.run_dir, self.device = Path(run_dir), torch.device(device)
-        self.evaluator, self.logger = evaluator, logger
+        self.evaluator, self.logger, self.progress = evaluator, logger, progress
+        self._clock = (time.perf_counter(), 0)  # (time, updates) when this session's rate starts
         self.provenance = dict(provenance or {})
         self.stage_cfg = cfg.stages[stage]
         #: the stage's discount: ``stages.<stage>.gamma``, else ``algo.gamma``
@@ -282,12 +285,32 @@ class StageTrainer:
         if metrics.get("score", -float("inf")) > self.best_score:
             self.best_score, self.best_metrics = metrics["score"], metrics
             self.save("best")
+        self._log_progress(metrics.get("score"))
         return metrics
+
+    def rate(self) -> float:
+        """Updates per second in this session (since :meth:`train` started or resumed)."""
+        start, updates = self._clock
+        return (self.updates - updates) / max(time.perf_counter() - start, 1e-9)
+
+    def _log_progress(self, score) -> None:
+        """One log line per evaluation: the bars are off where logs are not a terminal."""
+        total, rate = int(self.stage_cfg.updates), self.rate()
+        left = (total - self.updates) / rate if rate > 0 else float("nan")
+        log.info(
+            "stage %s: update %d/%d, %.1f upd/s, score %s (best %.4g), %s left",
+            self.stage,
+            self.updates,
+            total,
+            rate,
+            "n/a" if score is None else f"{score:.4g}",
+            self.best_score,
+            f"{left / 60:.1f} min" if left == left else "?",
+        )
 
     def _log(self, scalars: dict) -> None:
         if self.logger is not None:
-            for k, v in scalars.items():
-                self.logger.log_scalar(f"{self.stage}/{k}", float(v), step=self.updates)
+            self.logger.log_scalars(self.stage, scalars, self.updates)
 
     def train(self) -> dict:
         """Run (or finish) the stage; returns the metrics of its best checkpoint."""
@@ -309,14 +332,9 @@ class StageTrainer:
         )
         due = self._apply_resumed()
         start = time.perf_counter()
+        self._clock = (start, self.updates)
         seconds_before = self.train_seconds
-        pbar = tqdm(
-            total=total,
-            initial=self.updates,
-            desc=f"stage {self.stage}",
-            dynamic_ncols=True,
-            disable=not t.progress_bar,
-        )
+        pbar = progress_bar(self.progress, total=total, initial=self.updates, desc=f"stage {self.stage}")
 
         def run_updates(n: int) -> bool:
             """``n`` updates on the buffer (logging, evaluation, checkpoints); True when finished."""
@@ -328,7 +346,7 @@ class StageTrainer:
                 if self.updates % t.log_interval == 0:
                     scalars = {k: v.item() for k, v in out.items()}
                     pbar.set_postfix({k: f"{v:.3g}" for k, v in scalars.items() if k.startswith("loss")})
-                    self._log({**scalars, "frames": self.frames})
+                    self._log({**scalars, "frames": self.frames, "updates_per_second": self.rate()})
                 if self.updates % t.eval_interval == 0 or self.updates >= total:
                     self.evaluate()
                 if self.updates >= total:

@@ -248,7 +248,7 @@ def test_cli_tabular_on_the_3d_example(tmp_path):
             DUBINS,
             "algo=tabular",
             "algo.three_d.resolution=21",
-            "algo.progress=false",
+            "progress_bar=false",
             f"hydra.run.dir={tmp_path}",
         ]
     )
@@ -277,7 +277,7 @@ def test_cli_stage_all_on_the_3d_example_with_the_grid_reference(tmp_path):
             "algo.stages.RA.updates=40",
             "algo.train.eval_interval=20",
             "algo.train.checkpoint_interval=20",
-            "algo.train.progress_bar=false",
+            "progress_bar=false",
             "eval.n_inside=10",
             "eval.n_outside=10",
             "eval.steps=20",
@@ -286,7 +286,6 @@ def test_cli_stage_all_on_the_3d_example_with_the_grid_reference(tmp_path):
             "eval.best_response.updates=20",
             "eval.gradient.iterations=1",
             "eval.grid.three_d.resolution=21",
-            "eval.grid.progress=false",
             f"hydra.run.dir={tmp_path}",
         ]
     )

@@ -47,7 +47,7 @@ def test_wheel_installs_and_runs_from_another_folder(tmp_path):
     show = "import envs, ras_torchrl; print(envs.__file__, ras_torchrl.__file__)"
     where = sh(python, "-c", show, cwd=work, env=env)
     assert all(Path(f).is_relative_to(site) for f in where.split()), where
-    overrides = ["algo=tabular", "algo.resolution=41", "algo.progress=false", "algo.clbf=false", "threads=1"]
+    overrides = ["algo=tabular", "algo.resolution=41", "progress_bar=false", "algo.clbf=false", "threads=1"]
     sh(str(venv / "bin" / "ras-torchrl"), *overrides, "hydra.run.dir=out", cwd=work, env=env)
     metrics = json.loads((work / "out" / "metrics.json").read_text())
     assert all(metrics["converged"].values()) and metrics["resolution"] == [41, 41]

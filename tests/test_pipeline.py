@@ -34,7 +34,7 @@ TINY = [  # experiment=quick, smaller still
     "algo.stages.RA.updates=60",
     "algo.train.eval_interval=30",
     "algo.train.checkpoint_interval=20",
-    "algo.train.progress_bar=false",
+    "progress_bar=false",
     "eval.n_inside=20",
     "eval.n_outside=20",
     "eval.steps=50",
@@ -138,7 +138,7 @@ def test_tabular_algo_through_hydra(tmp_path):
             "algo=tabular",
             "env=double_integrator",
             "algo.resolution=41",
-            "algo.progress=false",
+            "progress_bar=false",
             "threads=1",
             f"hydra.run.dir={tmp_path}",
         ]
@@ -265,8 +265,10 @@ def test_optuna_search_maximises_the_score_that_runs_return(tmp_path):
             f"hydra.sweep.dir={tmp_path}",
         ]
     )
-    scores = [json.loads((tmp_path / str(i) / "metrics.json").read_text())["score_H"] for i in (0, 1)]
-    trials = [(tmp_path / str(i) / ".hydra" / "overrides.yaml").read_text() for i in (0, 1)]
+    jobs = sorted(tmp_path.glob("[01]_*"))  # <job number>_<the overrides the sweeper chose>
+    assert len(jobs) == 2 and all("algo.optim.critic_lr=" in j.name for j in jobs)
+    scores = [json.loads((j / "metrics.json").read_text())["score_H"] for j in jobs]
+    trials = [(j / ".hydra" / "overrides.yaml").read_text() for j in jobs]
     assert all("algo.optim.critic_lr=" in t for t in trials) and trials[0] != trials[1]
     from omegaconf import OmegaConf
 

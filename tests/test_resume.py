@@ -17,7 +17,7 @@ def algo(updates: int, exact: bool):
     cfg.network.actor_hidden, cfg.network.critic_hidden = [16], [32]
     cfg.collector.update(num_envs=8, frames_per_batch=64, updates_per_batch=4, init_random_frames=128)
     cfg.stages.H.update(updates=updates, batch_size=32, episode_steps=6)
-    cfg.train.update(progress_bar=False, eval_interval=10**6, checkpoint_interval=6, exact_resume=exact)
+    cfg.train.update(eval_interval=10**6, checkpoint_interval=6, exact_resume=exact)
     return cfg
 
 

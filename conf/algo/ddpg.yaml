@@ -85,4 +85,3 @@ train:
   # state (its state_dict and the envs' current states) are saved with every last checkpoint
   # (README, "Run directory": the cost); false: the buffer is refilled on resume
   exact_resume: false
-  progress_bar: true

@@ -14,7 +14,6 @@ gamma: 0.95              # discount of H, V and V_RA
 tolerance: 1.0e-4        # stop when max |W_k - W_{k-1}| <= tolerance (per stage)
 max_iterations: 2000     # per stage
 device: cpu              # cpu or cuda
-progress: true           # tqdm bar over the iterations
 clbf: true               # compute the CLBF baseline (double integrator only)
 # start of the Fig. 3 switching-policy trajectory (moved into RAS if outside); null: env.slice.point
 trajectory_start: null

@@ -31,7 +31,7 @@ def _trajectory(solution, start, steps):
     return states[:, 0], (int(stay[0]) if len(stay) else None), success
 
 
-def run(problem, cfg, run_dir: pathlib.Path, plane=None) -> dict:
+def run(problem, cfg, run_dir: pathlib.Path, plane=None, progress="auto") -> dict:
     """Solve ``problem`` (2-D or 3-D) with the tabular solver; write ``metrics.json``, ``values.npz``
     and PNGs. ``plane`` is ``env.slice`` (``dims`` and ``point``; null point: the sampling box's
     centre): the figures of a 3-D problem show that plane through the nearest grid nodes."""
@@ -46,7 +46,7 @@ def run(problem, cfg, run_dir: pathlib.Path, plane=None) -> dict:
         raise ValueError(
             f"algo.trajectory_start needs {problem.state_dim} numbers for {problem.name}, got {list(start)}"
         )
-    solution = solve_from_config(problem, cfg)
+    solution = solve_from_config(problem, cfg, progress=progress)
     section = figures.make_plane(solution, dims, point)
     metrics = {
         **solution.volumes(),

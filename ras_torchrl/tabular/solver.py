@@ -15,8 +15,8 @@ import logging
 import time
 
 import torch
-from tqdm.auto import tqdm
 
+from ..progress import bar as progress_bar
 from ..reachability import scale_reach
 from .actions import action_set
 from .bellman import GridGame, TargetRule, backup, make_game
@@ -43,8 +43,8 @@ def value_iteration(
     cap_next = game.successor_cap(rule.cap_fn)
     values = rule.initial()
     residual = float("inf")
-    bar = tqdm(
-        range(1, max_iterations + 1), desc=f"value iteration {rule.name}", disable=not progress, leave=False
+    bar = progress_bar(
+        progress, iterable=range(1, max_iterations + 1), desc=f"value iteration {rule.name}", leave=False
     )
     for k in bar:
         new = backup(game, rule, values, cap_next)
@@ -183,7 +183,8 @@ THREE_D_KEYS = ("resolution", "control_points", "disturbance_points")
 
 
 def solve_from_config(problem, cfg, **overrides) -> TabularSolution:
-    """``solve`` with the keys of ``conf/algo/tabular.yaml`` (``overrides`` take precedence); a 3-D
+    """``solve`` with the keys of ``conf/algo/tabular.yaml`` (``overrides`` take precedence, e.g.
+    ``progress``, the ``progress_bar`` setting); a 3-D
     problem takes ``resolution``, ``control_points`` and ``disturbance_points`` from ``three_d``."""
     keys = (
         "resolution",
@@ -193,7 +194,6 @@ def solve_from_config(problem, cfg, **overrides) -> TabularSolution:
         "tolerance",
         "max_iterations",
         "device",
-        "progress",
     )
     settings = {k: cfg[k] for k in keys}
     three_d = cfg.get("three_d") if problem.state_dim == 3 else None
