@@ -3,7 +3,8 @@
     python benchmarks/resume_cost.py [--problems vtol harvester] [--size 500000] [--repeats 3]
 
 The buffer is filled to ``--size`` transitions of the problem's layout (what a stage's buffer
-holds once full, ``algo.replay_buffer.size``), then saved as every ``last`` checkpoint saves it.
+holds once full, ``algo.replay_buffer.size``), then saved and loaded as every ``last`` checkpoint
+does it (:func:`ras_torchrl.checkpoint.save_buffer`, :func:`~ras_torchrl.checkpoint.load_buffer`).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import torch
 from tensordict import TensorDict
 
 from envs import PROBLEMS, get_problem
+from ras_torchrl.checkpoint import load_buffer, save_buffer
 from ras_torchrl.data import make_replay_buffer
 
 
@@ -46,12 +48,13 @@ def main() -> None:
         saves, loads = [], []
         for _ in range(args.repeats):
             with tempfile.TemporaryDirectory() as tmp:
+                where = Path(tmp) / "H_buffer"
                 start = time.perf_counter()
-                buffer.dumps(tmp)
+                save_buffer(buffer, where, updates=0)
                 saves.append(time.perf_counter() - start)
-                size = sum(f.stat().st_size for f in Path(tmp).rglob("*") if f.is_file()) / 1e6
+                size = sum(f.stat().st_size for f in where.rglob("*") if f.is_file()) / 1e6
                 start = time.perf_counter()
-                make_replay_buffer(args.size, 1024, "cpu").loads(tmp)
+                assert load_buffer(make_replay_buffer(args.size, 1024, "cpu"), where, updates=0)
                 loads.append(time.perf_counter() - start)
         print(f"{name:<18} {size:>10.1f} {statistics.median(saves):>8.2f} {statistics.median(loads):>8.2f}")
 

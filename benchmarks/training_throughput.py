@@ -77,14 +77,14 @@ def compile_timing(problem: str, updates: int, compile_: bool) -> tuple[float, f
             get_problem(problem), "H", algo_config(problem, "value", updates, compile_), run_dir
         )
         stamps = []
-        update = trainer.update
+        update = trainer.learner.update
 
-        def timed_update():
-            out = update()
+        def timed_update(batch, index):
+            out = update(batch, index)
             stamps.append(time.perf_counter())
             return out
 
-        trainer.update = timed_update
+        trainer.learner.update = timed_update
         start = time.perf_counter()
         trainer.train()
         first = stamps[0] - start

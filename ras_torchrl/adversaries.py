@@ -24,11 +24,11 @@ from collections.abc import Callable
 import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
-from torchrl.objectives import SoftUpdate
 
 from envs import Problem
 
 from .data import make_collector, make_env, make_exploration_policy, make_replay_buffer, transitions
+from .learner import Learner, make_optimizers, stage_gamma
 from .loss import MaxMinDDPGLoss
 from .networks import CONTROL_ACTION, CONTROL_OBS, make_critic, make_disturbance_actor
 from .progress import bar as progress_bar
@@ -190,29 +190,19 @@ def _fit_disturbance(
     problem, control_module, stage: str, rule: TargetRule, s: BestResponseSettings, device, bar
 ):
     """Train a fresh disturbance actor and value critic of ``stage`` against the frozen control:
-    :class:`MaxMinDDPGLoss` and the data pipeline of the training stages, the control's optimiser
-    left out. Returns ``(actor, critic)`` modules."""
+    :class:`MaxMinDDPGLoss`, the data pipeline and :meth:`Learner.update` of the training stages,
+    the control left out of the optimisers. Returns ``(actor, critic)`` modules."""
     algo, st = s.algo, s.algo.stages[stage]
-    net, opt, col = algo.network, algo.optim, algo.collector
+    net, col = algo.network, algo.collector
     torch.manual_seed(s.seed)
     actor = make_disturbance_actor(problem, net.actor_hidden, net.activation).to(device)
     critic = make_critic(problem, "value", net.critic_hidden, net.activation, rule.initial_bound(problem))
     critic = critic.to(device)
-    gamma = float(st.get("gamma") or algo.gamma)
-    loss = MaxMinDDPGLoss(control_module, actor, critic, rule, problem, "value", gamma).to(device)
-    soft_update = SoftUpdate(loss, tau=st.tau)
-    optimizers = {
-        "critic": torch.optim.Adam(critic.parameters(), lr=opt.critic_lr),
-        "actor": torch.optim.Adam(actor.parameters(), lr=opt.actor_lr),
-    }
-
-    def step(which, value):
-        optimizers[which].zero_grad(set_to_none=True)
-        value.backward()
-        if opt.max_grad_norm:
-            torch.nn.utils.clip_grad_norm_(optimizers[which].param_groups[0]["params"], opt.max_grad_norm)
-        optimizers[which].step()
-
+    loss = MaxMinDDPGLoss(control_module, actor, critic, rule, problem, "value", stage_gamma(algo, stage))
+    loss = loss.to(device)
+    # torch's default Adam, as the best response has always had (fused Adam rounds differently)
+    optimizers = make_optimizers(algo.optim, fused=False, critic=critic, disturbance=actor)
+    learner = Learner(loss, optimizers, st.tau, algo.optim, name=f"best response, stage {stage}")
     env = make_env(problem, col.num_envs, st.episode_steps, st.target_fraction, device, s.seed)
     policy = make_exploration_policy(env, control_module, actor, col.sigma)
     collector = make_collector(env, policy, col.frames_per_batch, col.init_random_frames, device)
@@ -224,11 +214,7 @@ def _fit_disturbance(
             if len(buffer) < col.init_random_frames:
                 continue
             for _ in range(int(col.updates_per_batch)):
-                batch = buffer.sample().to(device)
-                step("critic", loss.loss_value(batch)[0])
-                if updates % opt.actor_update_interval == 0:
-                    step("actor", loss.loss_actor(batch))
-                soft_update.step()
+                learner.update(buffer.sample().to(device), updates)
                 updates += 1
                 bar.update()
                 if updates >= s.updates:

@@ -1,10 +1,17 @@
 """Checkpoints: plain state dicts and data (loadable with ``torch.load(weights_only=True)``),
-written atomically (temporary file + ``os.replace``), with clear errors on load."""
+written atomically (temporary file + ``os.replace``), with clear errors on load.
+
+A stage's checkpoints are ``run_dir/checkpoints/<stage>_{last,best}.pt``, each a
+:class:`StageCheckpoint`; with ``train.exact_resume`` its replay buffer goes with the last one
+(``<stage>_buffer/``, :func:`save_buffer`).
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -90,6 +97,100 @@ def load_checkpoint(path: Path, problem=None, stage: str | None = None) -> dict:
                 "or train this stage for the configured problem"
             )
     return ckpt
+
+
+@dataclasses.dataclass
+class StageCheckpoint:
+    """One stage's checkpoint: what stage V, the evaluation and the export read (the networks,
+    their config, the kernel threshold), and what a resume continues from.
+
+    The file (:meth:`to_payload`) keeps the layout other modules index (``["networks"]``,
+    ``["counters"]["updates"]``, ``["rng"]["torch"]``, ...): files of every version load.
+    """
+
+    stage: str
+    problem: dict  #: ``Problem.describe()``: the problem's name and constants
+    network_config: dict  #: ``StageNetworks.config``
+    networks: dict  #: ``StageNetworks.state_dict()``
+    loss: dict  #: the loss's online and target networks
+    optimizers: dict  #: an Adam state dict per network
+    hg_threshold: float  #: the kernel threshold of ``H_g`` the run used
+    torch_rng: torch.Tensor  #: the global torch generator's state
+    env_rng: torch.Tensor  #: the env's generator's state
+    gamma: float | None = None  #: the stage's discount (``None``: a file from before it was kept)
+    updates: int = 0
+    frames: int = 0  #: env steps collected
+    train_seconds: float = 0.0
+    best_score: float = -float("inf")
+    done: bool = False  #: the stage reached its budget
+    metrics: dict = dataclasses.field(default_factory=dict)  #: of the latest evaluation
+    best_metrics: dict = dataclasses.field(default_factory=dict)  #: of the best evaluation
+    provenance: dict = dataclasses.field(default_factory=dict)  #: e.g. stage V's stage-H checkpoint
+    #: ``train.exact_resume``: the collector's state dict (frames, iterations) and its envs'
+    #: in-flight states (:meth:`ras_torchrl.data.ResumableEnv.in_flight`), else ``None``
+    collector_state: dict | None = None
+    in_flight: dict | None = None
+    batch_updates: int = 0  #: updates done on the collector's latest batch
+
+    _COUNTERS = ("updates", "frames", "train_seconds")
+
+    def to_payload(self) -> dict:
+        """The file's plain data."""
+        flat = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        for key in (*self._COUNTERS, "torch_rng", "env_rng", "collector_state", "in_flight"):
+            del flat[key]
+        collector = None
+        if self.collector_state is not None:
+            collector = {"state": self.collector_state, "carrier": self.in_flight}
+        return {
+            **flat,
+            "counters": {k: getattr(self, k) for k in self._COUNTERS},
+            "rng": {"torch": self.torch_rng, "env": self.env_rng},
+            "collector": collector,
+        }
+
+    @classmethod
+    def from_payload(cls, payload: dict) -> StageCheckpoint:
+        """The record of a loaded file; entries it does not know (options of older versions) are
+        not read."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        collector = payload.get("collector") or {}
+        return cls(
+            **{k: v for k, v in payload.items() if k in names},
+            **{k: payload["counters"][k] for k in cls._COUNTERS},
+            torch_rng=payload["rng"]["torch"],
+            env_rng=payload["rng"]["env"],
+            collector_state=collector.get("state"),
+            in_flight=collector.get("carrier"),
+        )
+
+    def save(self, path: Path) -> None:
+        save_checkpoint(path, self.to_payload())
+
+
+def save_buffer(buffer, directory: Path, updates: int) -> None:
+    """``buffer.dumps`` into a temporary directory, then swapped in for ``directory``: a crash leaves
+    the previous one (its stamp, ``updates``, tells which checkpoint it belongs to)."""
+    final = Path(directory)
+    tmp, old = final.with_name(f".{final.name}.tmp"), final.with_name(f".{final.name}.old")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    buffer.dumps(tmp)
+    write_json(tmp / "stamp.json", {"updates": updates})
+    if final.exists():
+        final.rename(old)
+    tmp.rename(final)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def load_buffer(buffer, directory: Path, updates: int) -> bool:
+    """``buffer.loads`` of the buffer :func:`save_buffer` saved with update ``updates``; ``False``
+    (and nothing loaded) if there is none."""
+    stamp = Path(directory) / "stamp.json"
+    if not stamp.is_file() or json.loads(stamp.read_text())["updates"] != updates:
+        return False
+    buffer.loads(directory)
+    return True
 
 
 def stage_checkpoint_path(run_dir: Path, stage: str, which: str = "last") -> Path:

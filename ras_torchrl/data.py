@@ -1,11 +1,21 @@
-"""Data side of a stage: batched env, exploring policy, TorchRL collector and replay buffer."""
+"""Data side of a stage: batched env, exploring policy, TorchRL collector and replay buffer.
+
+The collector steps ``num_envs`` games at once with the exploring policy
+
+    u = clip(pi_u(x) + sigma w_u eps_u),   d = clip(pi_d(x) + sigma w_d eps_d),   x' = f(x, u, d)
+
+(``w``: each box's half-width, ``eps ~ N(0, I)``; uniform actions for the first
+``init_random_frames``), resets an env after ``episode_steps`` steps to a start drawn by
+:class:`TargetMixSampler`, and the replay buffer holds the last ``size`` transitions
+(:func:`transitions`), sampled uniformly.
+"""
 
 from __future__ import annotations
 
 import logging
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
@@ -82,8 +92,40 @@ def sample_where(
     return x
 
 
+class ResumableEnv(RASTorchRLEnv):
+    """:class:`RASTorchRLEnv` whose in-flight states can be saved and restored (``train.exact_resume``).
+
+    The env is stateless: what a collector steps next is the tensordict the env handed out last
+    (the second output of ``step_and_maybe_reset``: every env's state, margins and step count,
+    mid-episode, with fresh starts where an episode ended). :meth:`in_flight` gives it as plain
+    data; after :meth:`resume`, the next reset (the one a new collector does first) gives it back.
+    """
+
+    _last: TensorDictBase | None = None
+    _resume: dict | None = None
+
+    def step_and_maybe_reset(self, tensordict: TensorDictBase) -> tuple[TensorDictBase, TensorDictBase]:
+        out, self._last = super().step_and_maybe_reset(tensordict)
+        return out, self._last
+
+    def in_flight(self) -> dict | None:
+        """The states the next step starts from (``None`` before the first step)."""
+        return None if self._last is None else self._last.exclude("collector").to_dict()
+
+    def resume(self, in_flight: dict) -> None:
+        """Make the next reset return ``in_flight`` (:meth:`in_flight` of an earlier env)."""
+        self._resume = {k: v for k, v in in_flight.items() if k != "collector"}
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        if self._resume is None:
+            return super()._reset(tensordict, **kwargs)
+        saved, self._resume = TensorDict(self._resume, self.batch_size, device=self.device), None
+        state = TensorDict({"state": saved["control", "observation"][..., 0, :]}, self.batch_size)
+        return super()._reset(state, set_state=True).update(saved)  # every entry as it was saved
+
+
 def make_env(problem: Problem, num_envs: int, max_steps: int, target_fraction: float, device, seed: int):
-    return RASTorchRLEnv(
+    return ResumableEnv(
         problem,
         num_envs=num_envs,
         device=device,

@@ -29,13 +29,14 @@ from .checkpoint import (
 from .evaluate import SetEvaluator, evaluate_claims
 from .export import check_formats, export_policy
 from .figures import learned_sets_figure
+from .learner import stage_network
 from .logger import WANDB_MODES, make_logger
 from .loss import LOSS_FUNCTIONS
 from .networks import ACTIVATIONS, CRITICS
 from .policy import SwitchingPolicy
 from .report import write_report
 from .targets import transform_hg
-from .trainer import StageTrainer, check_resumable, stage_network
+from .trainer import StageTrainer, check_resumable
 
 log = logging.getLogger(__name__)
 

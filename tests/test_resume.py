@@ -29,14 +29,14 @@ def interrupted_then_resumed(run_dir: Path, exact: bool, stop_at: int = 14, tota
     """Train to ``total`` updates, killed after ``stop_at`` (last checkpoint at 12, mid-batch)."""
     p = get_problem("double_integrator")
     first = StageTrainer(p, "H", algo(total, exact), run_dir, seed=3)
-    update = first.update
+    update = first.learner.update
 
-    def dying_update():
-        if first.updates == stop_at:
+    def dying_update(batch, index):
+        if index == stop_at:
             raise Interrupt
-        return update()
+        return update(batch, index)
 
-    first.update = dying_update
+    first.learner.update = dying_update
     with pytest.raises(Interrupt):
         first.train()
     again = StageTrainer(p, "H", algo(total, exact), run_dir, seed=3, resume=True)
@@ -83,7 +83,7 @@ def test_a_checkpoint_with_entries_of_removed_options_still_resumes(tmp_path):
     assert more.updates == 12
     for k, v in more.nets.state_dict().items():  # from the loss's entry: the online networks
         assert torch.equal(v, online[k]), k
-    rates = {k: [g["lr"] for g in o.param_groups] for k, o in more.optimizers.items()}
+    rates = {k: [g["lr"] for g in o.param_groups] for k, o in more.learner.optimizers.items()}
     cfg = algo(16, False).optim
     assert rates == {"critic": [cfg.critic_lr], "control": [cfg.actor_lr], "disturbance": [cfg.actor_lr]}
     more.train()

@@ -1,0 +1,192 @@
+"""What runs around a stage's update loop (BenchMARL's callbacks): evaluation, checkpoints,
+logging and progress. :class:`~ras_torchrl.trainer.StageTrainer` calls the hooks of its
+:class:`CallbackList` in order; each callback reads and updates the trainer's counters and scores.
+
+- :class:`Evaluation`: the set-quality metrics every ``train.eval_interval`` updates and at the last
+  (their ``score``, higher is better, picks the best checkpoint).
+- :class:`BestCheckpoint`: ``<stage>_best.pt`` whenever the score beats the best so far.
+- :class:`LastCheckpoint`: ``<stage>_last.pt`` every ``train.checkpoint_interval`` updates and at
+  the end (``done``).
+- :class:`Logging`: the losses, ``frames`` and ``updates_per_second`` every ``train.log_interval``
+  updates, and every evaluation's metrics (``eval/<name>``), through the run's logger.
+- :class:`Progress`: the tqdm bar, and a log line per evaluation (the bar is off where the logs are
+  not a terminal).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+
+import torch
+from omegaconf import DictConfig
+
+from .checkpoint import stage_checkpoint_path
+from .networks import StageNetworks
+from .progress import bar as progress_bar
+
+log = logging.getLogger(__name__)
+
+#: ``evaluator(nets) -> metrics``; ``metrics["score"]`` (higher is better) picks the best checkpoint
+Evaluator = Callable[[StageNetworks], dict]
+
+
+class Callback:
+    """The hooks, each a no-op here; ``trainer`` is the :class:`~ras_torchrl.trainer.StageTrainer`."""
+
+    def on_train_start(self, trainer) -> None:
+        """Before the first update of this session."""
+
+    def on_update(self, trainer, losses: dict) -> None:
+        """After each update (``trainer.updates`` counts it already)."""
+
+    def on_evaluate(self, trainer, metrics: dict) -> None:
+        """After each evaluation."""
+
+    def on_train_end(self, trainer) -> None:
+        """The stage reached its budget (``trainer.done``)."""
+
+    def close(self, trainer) -> None:
+        """After the loop, finished or not."""
+
+
+class CallbackList(Callback):
+    """Callbacks called in the order given."""
+
+    def __init__(self, callbacks: list[Callback]):
+        self.callbacks = list(callbacks)
+
+    def on_train_start(self, trainer) -> None:
+        for c in self.callbacks:
+            c.on_train_start(trainer)
+
+    def on_update(self, trainer, losses: dict) -> None:
+        for c in self.callbacks:
+            c.on_update(trainer, losses)
+
+    def on_evaluate(self, trainer, metrics: dict) -> None:
+        for c in self.callbacks:
+            c.on_evaluate(trainer, metrics)
+
+    def on_train_end(self, trainer) -> None:
+        for c in self.callbacks:
+            c.on_train_end(trainer)
+
+    def close(self, trainer) -> None:
+        for c in self.callbacks:
+            c.close(trainer)
+
+
+class Evaluation(Callback):
+    """``evaluator(nets)`` every ``interval`` updates and at the last: ``trainer.last_metrics``,
+    then every callback's :meth:`~Callback.on_evaluate`."""
+
+    def __init__(self, evaluator: Evaluator, interval: int):
+        self.evaluator, self.interval = evaluator, int(interval)
+
+    def on_update(self, trainer, losses: dict) -> None:
+        if trainer.updates % self.interval and trainer.updates < trainer.total:
+            return
+        trainer.nets.eval()
+        with torch.no_grad():
+            metrics = self.evaluator(trainer.nets)
+        trainer.nets.train()
+        trainer.last_metrics = metrics
+        trainer.callbacks.on_evaluate(trainer, metrics)
+
+
+class BestCheckpoint(Callback):
+    """``<stage>_best.pt`` at each evaluation whose score beats ``trainer.best_score``; at the end,
+    the last state if no evaluation ever scored."""
+
+    def on_evaluate(self, trainer, metrics: dict) -> None:
+        if metrics.get("score", -float("inf")) > trainer.best_score:
+            trainer.best_score, trainer.best_metrics = metrics["score"], metrics
+            trainer.save("best")
+
+    def on_train_end(self, trainer) -> None:
+        if not stage_checkpoint_path(trainer.run_dir, trainer.stage, "best").is_file():
+            trainer.best_metrics = trainer.last_metrics
+            trainer.save("best")
+
+
+class LastCheckpoint(Callback):
+    """``<stage>_last.pt`` every ``interval`` updates before the last, and at the end."""
+
+    def __init__(self, interval: int):
+        self.interval = int(interval)
+
+    def on_update(self, trainer, losses: dict) -> None:
+        if trainer.updates < trainer.total and trainer.updates % self.interval == 0:
+            trainer.save("last")
+
+    def on_train_end(self, trainer) -> None:
+        trainer.save("last")
+
+
+class Logging(Callback):
+    """Scalars through ``logger.log_scalars(stage, scalars, update)``
+    (a :class:`~ras_torchrl.logger.RunLogger`): the losses, ``frames`` and ``updates_per_second``
+    every ``interval`` updates, and each evaluation's metrics as ``eval/<name>``."""
+
+    def __init__(self, logger, interval: int):
+        self.logger, self.interval = logger, int(interval)
+
+    def on_update(self, trainer, losses: dict) -> None:
+        if trainer.updates % self.interval == 0:
+            scalars = {k: v.item() for k, v in losses.items()}
+            scalars.update(frames=trainer.frames, updates_per_second=trainer.rate())
+            self.logger.log_scalars(trainer.stage, scalars, trainer.updates)
+
+    def on_evaluate(self, trainer, metrics: dict) -> None:
+        self.logger.log_scalars(trainer.stage, {f"eval/{k}": v for k, v in metrics.items()}, trainer.updates)
+
+
+class Progress(Callback):
+    """The tqdm bar of the ``progress_bar`` setting (the losses beside it every ``interval``
+    updates), and a log line per evaluation: update, updates per second, score, time left."""
+
+    def __init__(self, setting, interval: int):
+        self.setting, self.interval, self.bar = setting, int(interval), None
+
+    def on_train_start(self, trainer) -> None:
+        desc = f"stage {trainer.stage}"
+        self.bar = progress_bar(self.setting, total=trainer.total, initial=trainer.updates, desc=desc)
+
+    def on_update(self, trainer, losses: dict) -> None:
+        self.bar.update(1)
+        if trainer.updates % self.interval == 0:
+            self.bar.set_postfix({k: f"{v.item():.3g}" for k, v in losses.items() if k.startswith("loss")})
+
+    def on_evaluate(self, trainer, metrics: dict) -> None:
+        rate, score = trainer.rate(), metrics.get("score")
+        left = (trainer.total - trainer.updates) / rate if rate > 0 else float("nan")
+        log.info(
+            "stage %s: update %d/%d, %.1f upd/s, score %s (best %.4g), %s left",
+            trainer.stage,
+            trainer.updates,
+            trainer.total,
+            rate,
+            "n/a" if score is None else f"{score:.4g}",
+            trainer.best_score,
+            f"{left / 60:.1f} min" if left == left else "?",
+        )
+
+    def close(self, trainer) -> None:
+        self.bar.close()
+
+
+def stage_callbacks(train: DictConfig, evaluator: Evaluator | None, logger, progress) -> CallbackList:
+    """A stage's callbacks from ``algo.train``, in the order they run: logging (with a ``logger``),
+    evaluation (with an ``evaluator``), the last and best checkpoints, progress. So a last checkpoint
+    holds the evaluation of its update, the log line the best score it may have set, and the final
+    last checkpoint is written before the best one it may stand in for."""
+    return CallbackList(
+        [
+            *([Logging(logger, train.log_interval)] if logger is not None else []),
+            *([Evaluation(evaluator, train.eval_interval)] if evaluator is not None else []),
+            LastCheckpoint(train.checkpoint_interval),
+            BestCheckpoint(),
+            Progress(progress, train.log_interval),
+        ]
+    )
