@@ -11,6 +11,8 @@ logging and progress. :class:`~ras_torchrl.trainer.StageTrainer` calls the hooks
   updates, and every evaluation's metrics (``eval/<name>``), through the run's logger.
 - :class:`Progress`: the tqdm bar, and a log line per evaluation (the bar is off where the logs are
   not a terminal).
+- :class:`Convergence`: ends a stage whose score has stopped improving (``train.stop``), and says
+  at the end whether a stage that ran to its budget had.
 """
 
 from __future__ import annotations
@@ -142,6 +144,54 @@ class Logging(Callback):
         self.logger.log_scalars(trainer.stage, {f"eval/{k}": v for k, v in metrics.items()}, trainer.updates)
 
 
+class Convergence(Callback):
+    """A stage that stops when it is done (``algo.train.stop``).
+
+    An evaluation improves on the stage when its score beats the score of the last improvement by
+    more than ``tolerance``. After ``patience`` evaluations without one the stage ends
+    (``trainer.stop_reason = "patience"``); ``patience=None`` runs it to its budget of updates. At
+    the end, a stage is converged if it stopped that way, or if its last improvement is at least
+    ``patience`` (else 3) evaluations old; one that reached its budget still improving gets a
+    warning (``trainer.converged = False``).
+    """
+
+    def __init__(self, patience: int | None, tolerance: float, interval: int):
+        self.patience, self.tolerance, self.interval = patience, float(tolerance), int(interval)
+
+    def on_evaluate(self, trainer, metrics: dict) -> None:
+        score = metrics.get("score")
+        if score is None:
+            return
+        if score > trainer.reference_score + self.tolerance:
+            trainer.reference_score, trainer.improved_at = score, trainer.updates
+        if self.patience and trainer.updates - trainer.improved_at >= self.patience * self.interval:
+            trainer.stop_reason = "patience"
+            log.info(
+                "stage %s: stopped at update %d: no improvement above %.3g in its last %d evaluations",
+                trainer.stage,
+                trainer.updates,
+                self.tolerance,
+                self.patience,
+            )
+
+    def on_train_end(self, trainer) -> None:
+        trainer.stop_reason = trainer.stop_reason or "budget"
+        window = (self.patience or 3) * self.interval
+        trainer.converged = (
+            trainer.stop_reason == "patience" or trainer.updates - trainer.improved_at >= window
+        )
+        if not trainer.converged:
+            log.warning(
+                "stage %s reached its budget of %d updates while its score was still improving (last "
+                "improvement at update %d): it has not converged; a larger algo.stages.%s.updates "
+                "(or algo.train.stop.patience) may give a better set",
+                trainer.stage,
+                trainer.total,
+                trainer.improved_at,
+                trainer.stage,
+            )
+
+
 class Progress(Callback):
     """The tqdm bar of the ``progress_bar`` setting (the losses beside it every ``interval``
     updates), and a log line per evaluation: update, updates per second, score, time left."""
@@ -178,13 +228,19 @@ class Progress(Callback):
 
 def stage_callbacks(train: DictConfig, evaluator: Evaluator | None, logger, progress) -> CallbackList:
     """A stage's callbacks from ``algo.train``, in the order they run: logging (with a ``logger``),
-    evaluation (with an ``evaluator``), the last and best checkpoints, progress. So a last checkpoint
-    holds the evaluation of its update, the log line the best score it may have set, and the final
-    last checkpoint is written before the best one it may stand in for."""
+    evaluation and convergence (with an ``evaluator``), the last and best checkpoints, progress. So
+    a last checkpoint holds the evaluation of its update and its stop, the log line the best score
+    it may have set, and the final last checkpoint is written before the best one it may stand in
+    for."""
     return CallbackList(
         [
             *([Logging(logger, train.log_interval)] if logger is not None else []),
             *([Evaluation(evaluator, train.eval_interval)] if evaluator is not None else []),
+            *(
+                [Convergence(train.stop.patience, train.stop.tolerance, train.eval_interval)]
+                if evaluator
+                else []
+            ),
             LastCheckpoint(train.checkpoint_interval),
             BestCheckpoint(),
             Progress(progress, train.log_interval),

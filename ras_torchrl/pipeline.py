@@ -79,6 +79,11 @@ def validate(cfg: DictConfig) -> None:
         )
     if not algo.reach_scale > 0:
         raise ValueError(f"algo.reach_scale must be > 0, got {algo.reach_scale}")
+    stop = algo.train.stop
+    if stop.patience is not None and (isinstance(stop.patience, bool) or stop.patience < 1):
+        raise ValueError(f"algo.train.stop.patience must be >= 1 or null, got {stop.patience}")
+    if not stop.tolerance >= 0:
+        raise ValueError(f"algo.train.stop.tolerance must be >= 0, got {stop.tolerance}")
     for key in ("num_envs", "frames_per_batch", "updates_per_batch"):
         if algo.collector[key] < 1:
             raise ValueError(f"algo.collector.{key} must be >= 1, got {algo.collector[key]}")
@@ -285,6 +290,8 @@ class Pipeline:
                 f"score_{stage}": best.get("score"),
                 f"train_seconds_{stage}": trainer.train_seconds,
                 f"updates_{stage}": trainer.updates,
+                f"stop_{stage}": trainer.stop_reason,
+                f"converged_{stage}": trainer.converged,
                 f"frames_{stage}": trainer.frames,
             }
         )

@@ -153,6 +153,27 @@ def counterexamples_figure(problem: Problem, counterexamples: dict, point, dims,
     return True
 
 
+def stage_stop_lines(metrics: dict) -> list[str]:
+    """Why each stage ended (``algo.train.stop``), and whether it had converged."""
+    lines = []
+    for s in ("H", "V", "RA"):
+        reason, converged, n = (
+            metrics.get(f"stop_{s}"),
+            metrics.get(f"converged_{s}"),
+            metrics.get(f"updates_{s}"),
+        )
+        if reason == "patience":
+            lines.append(f"- stage {s}: stopped at update {n}: its score had stopped improving.")
+        elif reason == "budget" and converged is False:
+            lines.append(
+                f"- stage {s}: **not converged**: it reached its budget of {n} updates while its score "
+                f"was still improving (a larger `algo.stages.{s}.updates` may give a better set)."
+            )
+        elif reason == "budget":
+            lines.append(f"- stage {s}: ran its budget of {n} updates; its score had levelled off.")
+    return [*lines, ""] if lines else []
+
+
 # ----------------------------------------------------------------- the report
 def write_report(run_dir, problem: Problem, cfg, metrics: dict, counterexamples: dict | None = None) -> Path:
     """Write ``report.md`` (and ``curves.png``, ``counterexamples.png``) into ``run_dir``; the learning
@@ -172,6 +193,7 @@ def write_report(run_dir, problem: Problem, cfg, metrics: dict, counterexamples:
         )
         + ".",
         "",
+        *stage_stop_lines(metrics),
         "## How good it is, under each adversary",
         "",
         f"Protocol of PROBLEMS.md: {fmt(metrics.get('eval_n_inside'))} starts inside the learned RAS "

@@ -106,6 +106,10 @@ class StageTrainer:
         self.callbacks = stage_callbacks(cfg.train, evaluator, logger, progress)
         self.updates, self.frames, self.train_seconds = 0, 0, 0.0
         self.best_score, self.done = -float("inf"), False
+        #: the stop rule's state (:class:`~ras_torchrl.callbacks.Convergence`)
+        self.stop_reason: str | None = None
+        self.converged: bool | None = None
+        self.improved_at, self.reference_score = 0, -float("inf")
         self.last_metrics: dict = {}
         self.best_metrics: dict = {}
         #: ``train.exact_resume``: the replay buffer and the collector's state go with ``last``
@@ -125,13 +129,15 @@ class StageTrainer:
     # ----------------------------------------------------------------- the loop
     def train(self) -> dict:
         """Run (or finish) the stage; returns the metrics of its best checkpoint."""
-        if self.updates >= self.total:
-            log.info("stage %s already trained (%d updates)", self.stage, self.updates)
+        if self.updates >= self.total or (
+            self.done and self.stop_reason == "patience" and self._still_done()
+        ):
+            log.info("stage %s already trained (%d updates, %s)", self.stage, self.updates, self.stop_reason)
             self.done = True
             return self.best_metrics
         if self.done:  # resumed with a larger budget: train on (the best checkpoint so far stays)
             log.info("stage %s: continuing from %d to %d updates", self.stage, self.updates, self.total)
-            self.done = False
+            self.done, self.stop_reason, self.converged = False, None, None
         per_batch, warmup = int(self.cfg.collector.updates_per_batch), self.cfg.collector.init_random_frames
         collector = self.collector = self._make_collector()
         start, seconds_before = time.perf_counter(), self.train_seconds
@@ -139,7 +145,7 @@ class StageTrainer:
         self.callbacks.on_train_start(self)
         try:
             batches = iter(collector)
-            while self.updates < self.total:
+            while self.updates < self.total and self.stop_reason is None:
                 if self.batch_updates == per_batch:  # collect: the latest batch has had its updates
                     data = next(batches)
                     self.buffer.extend(transitions(data, self.loss.rule.h_value))
@@ -159,6 +165,15 @@ class StageTrainer:
         self.done = True
         self.callbacks.on_train_end(self)
         return self.best_metrics
+
+    def _still_done(self) -> bool:
+        """A stage stopped by ``train.stop.patience`` stays stopped unless the patience is now
+        larger (or off)."""
+        patience = self.cfg.train.stop.patience
+        return (
+            patience is not None
+            and self.updates - self.improved_at >= patience * self.cfg.train.eval_interval
+        )
 
     def rate(self) -> float:
         """Updates per second in this session (since :meth:`train` started or resumed)."""
@@ -214,6 +229,10 @@ class StageTrainer:
             collector_state=collector_state,
             in_flight=in_flight,
             batch_updates=self.batch_updates,
+            stop_reason=self.stop_reason,
+            converged=self.converged,
+            improved_at=self.improved_at,
+            reference_score=self.reference_score,
         )
 
     def save(self, which: str = "last") -> Path:
@@ -235,6 +254,8 @@ class StageTrainer:
         self.updates, self.frames, self.train_seconds = record.updates, record.frames, record.train_seconds
         self.best_score, self.done = record.best_score, record.done
         self.last_metrics, self.best_metrics = record.metrics, record.best_metrics
+        self.stop_reason, self.converged = record.stop_reason, record.converged
+        self.improved_at, self.reference_score = record.improved_at, record.reference_score
         loaded = self.exact_resume and load_buffer(self.buffer, self._buffer_dir(), self.updates)
         if self.exact_resume and not loaded:
             log.warning(

@@ -81,6 +81,14 @@ train:
   log_interval: 100
   eval_interval: 1000
   checkpoint_interval: 500
+  # a stage that stops when it is done: after `patience` evaluations whose score beat the score of
+  # the last improvement by no more than `tolerance`, it ends before stages.<S>.updates (the cap).
+  # null: every stage runs to its cap. Either way metrics.json says why each stage ended
+  # (stop_<S>: patience | budget) and whether it had converged (converged_<S>: false for a stage
+  # that reached its cap still improving in its last `patience` evaluations, or 3), with a warning
+  stop:
+    patience: null
+    tolerance: 0.005
   # resume=true continues as the same run: the replay buffer (TorchRL's dumps) and the collector's
   # state (its state_dict and the envs' current states) are saved with every last checkpoint
   # (README, "Run directory": the cost); false: the buffer is refilled on resume

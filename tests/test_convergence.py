@@ -1,0 +1,63 @@
+"""Stages that stop when they are done (``algo.train.stop``), and say whether they had converged."""
+
+import logging
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+from envs import get_problem
+from ras_torchrl.trainer import StageTrainer
+
+CONF = Path(__file__).resolve().parents[1] / "conf"
+DI = get_problem("double_integrator")
+
+
+def algo(updates: int, patience):
+    cfg = OmegaConf.load(CONF / "algo" / "ddpg.yaml")
+    cfg.network.actor_hidden, cfg.network.critic_hidden = [16], [32]
+    cfg.collector.update(num_envs=8, frames_per_batch=64, updates_per_batch=4, init_random_frames=128)
+    cfg.stages.H.update(updates=updates, batch_size=32, episode_steps=6)
+    cfg.train.update(eval_interval=4, checkpoint_interval=8)
+    cfg.train.stop.update(patience=patience, tolerance=0.01)
+    return cfg
+
+
+def scripted(scores):
+    """An evaluator that returns the next score of ``scores`` (then the last one again)."""
+    calls = []
+
+    def evaluator(nets):
+        calls.append(len(calls))
+        return {"score": scores[min(len(calls) - 1, len(scores) - 1)]}
+
+    return evaluator, calls
+
+
+def test_a_stage_stops_once_its_score_stops_improving_and_stays_stopped(tmp_path):
+    # improves at the 1st, 2nd and 3rd evaluations, then within the tolerance only
+    evaluator, calls = scripted([0.1, 0.2, 0.3, 0.305, 0.309, 0.301, 0.3])
+    trainer = StageTrainer(DI, "H", algo(400, patience=3), tmp_path, evaluator=evaluator)
+    best = trainer.train()
+    assert trainer.stop_reason == "patience" and trainer.converged
+    assert trainer.updates == 24 and len(calls) == 6  # 3 evaluations after the last improvement (12)
+    assert best["score"] == 0.309  # the best checkpoint is still the best score's
+    # resumed with the same rule, it is already trained; with a larger patience it goes on
+    again = StageTrainer(DI, "H", algo(400, patience=3), tmp_path, evaluator=evaluator, resume=True)
+    again.train()
+    assert again.updates == 24
+    more = StageTrainer(DI, "H", algo(40, patience=None), tmp_path, evaluator=evaluator, resume=True)
+    more.train()
+    assert more.updates == 40 and more.stop_reason == "budget"
+
+
+def test_a_stage_at_its_budget_still_improving_is_flagged(tmp_path, caplog):
+    evaluator, _ = scripted([0.1 * k for k in range(1, 20)])  # improves at every evaluation
+    trainer = StageTrainer(DI, "H", algo(24, patience=None), tmp_path / "a", evaluator=evaluator)
+    with caplog.at_level(logging.WARNING):
+        trainer.train()
+    assert trainer.stop_reason == "budget" and trainer.converged is False
+    assert "has not converged" in caplog.text
+    flat, _ = scripted([0.5])  # no improvement after the first evaluation
+    plateau = StageTrainer(DI, "H", algo(24, patience=None), tmp_path / "b", evaluator=flat)
+    plateau.train()
+    assert plateau.stop_reason == "budget" and plateau.converged is True
