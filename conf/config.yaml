@@ -57,12 +57,15 @@ eval:
     updates: 1000
     batch_size: 256  # null: algo.stages.<H|V>.batch_size (cost per update grows with it)
   gradient:
-    iterations: 10     # Adam steps per start; a start stops once falsified
+    # a search that runs until it stops finding failures (ras_torchrl/adversaries.py, gradient_falsify)
+    iterations: 300    # cap on the Adam steps of one attack
+    patience: 20       # it stops once this many steps in a row falsified no new start
+    focus: 256         # starts optimised per step: the unfalsified ones with the lowest robustness
     restarts: 3        # the learned adversary's sequence, each box vertex held, then uniform and bang-bang
     lr: 0.5            # Adam step, in units of the box's half-width (bang-bang optima: large steps)
-    # leading steps optimised (null: eval.steps); later steps keep the restart's sequence, and the
-    # whole horizon is re-rolled at the end. Cost grows with it: 100 of 500 steps is 5x cheaper
-    horizon: 100
+    # leading steps optimised (null: the whole rollout, eval.steps); later steps keep the restart's
+    # sequence, and the whole horizon is re-rolled at the end
+    horizon: null
     temperature: 0.05  # of the soft minima in the robustness (margin units)
     final_steps: 1     # the last states whose g enters the robustness (1: the protocol's RAS task)
     batch: 1024        # trajectories per forward/backward pass (bounds the memory)

@@ -57,6 +57,8 @@ class Attack:
     success: torch.Tensor  #: ``[B]``: the RAS task done (PROBLEMS.md)
     reached: torch.Tensor  #: ``[B]``: the RA task done (T reached, safe until then)
     disturbances: torch.Tensor  #: ``[T, B, m_d]``: the sequence played (replay with :class:`OpenLoop`)
+    #: a search's starts falsified after each of its steps (``gradient``), else ``None``
+    history: list[int] | None = None
 
 
 class OpenLoop:
@@ -267,12 +269,14 @@ def train_best_response(
 # ----------------------------------------------------------------- gradient falsification
 @dataclasses.dataclass(frozen=True)
 class GradientSettings:
-    """``eval.gradient`` (conf/config.yaml)."""
+    """``eval.gradient`` (conf/config.yaml): a search that runs until it stops finding failures."""
 
-    iterations: int = 10  #: gradient steps per start (a start stops once falsified)
+    iterations: int = 300  #: cap on the Adam steps of one attack
+    patience: int = 20  #: stop once this many steps in a row falsified no new start
+    focus: int = 256  #: starts optimised per step: the unfalsified ones closest to failing
     restarts: int = 3  #: the learned adversary's sequence, a held vertex, uniform, bang-bang, ...
     lr: float = 0.5  #: Adam step, in units of the box's half-width
-    horizon: int | None = 100  #: leading steps optimised (``None``: all); the rest keep the restart's
+    horizon: int | None = None  #: leading steps optimised (``None``: the whole rollout)
     temperature: float = 0.05  #: of the soft minima (margin units)
     final_steps: int = 1  #: the last states whose g enters the robustness (1: the protocol's task)
     batch: int = 1024  #: trajectories per forward/backward pass (memory)
@@ -307,6 +311,25 @@ def restart_sequences(
     return torch.stack(out)
 
 
+def _window_robustness(problem: Problem, control: Policy, x0, d, settings: GradientSettings, steps: int):
+    """Roll ``control`` from ``x0 [N, n]`` under ``d [K, N, m]``: the soft robustness ``[N]``
+    (differentiable in ``d``) and whether each fails in the window (a safety violation fails
+    whatever follows; with the whole horizon, the RAS task itself). A trajectory that is not
+    finite is no counterexample: it never fails here, and its robustness is ``inf``."""
+    states = [x0]
+    for t in range(d.shape[0]):
+        states.append(problem.step(states[-1], control(states[-1]), d[t]))
+    states = torch.stack(states)
+    rob = smooth_robustness(problem, states, settings.temperature, settings.final_steps)
+    with torch.no_grad():
+        finite = torch.isfinite(states).all(-1).all(0) & torch.isfinite(rob)
+        if d.shape[0] == steps:
+            fail = ~ras_task_success(problem, states)
+        else:
+            fail = (problem.safety_margin(states) <= 0).any(0)
+    return torch.where(finite, rob, torch.inf), fail & finite
+
+
 def gradient_falsify(
     problem: Problem,
     control: Policy,
@@ -318,15 +341,21 @@ def gradient_falsify(
     desc: str = "",
     progress=False,
 ) -> Attack:
-    """Per start, search an open-loop disturbance sequence in the box that makes ``control`` fail.
+    """Per start, search an open-loop disturbance sequence in the box that makes ``control`` fail,
+    until the search stops finding failures.
 
-    Each restart's leading ``settings.horizon`` steps, ``d = mid + half * z`` with ``z`` in
-    ``[-1, 1]``, take Adam steps on :func:`smooth_robustness` through ``problem.step`` and the
-    closed-loop ``control`` (batched over starts and restarts; gradients through the actors, the
-    switch of ``pi_RAS`` is discrete). A start stops once a restart fails in the optimised window;
-    ``first`` (the learned adversary's attack) is restart 0 and its failures need no search. Each
-    start's failing (else least robust) sequence is then re-rolled over all ``steps``; that rollout
-    is the result, so every failure is a real counterexample."""
+    Each restart's leading ``settings.horizon`` steps (default: all), ``d = mid + half * z`` with
+    ``z`` in ``[-1, 1]``, take Adam steps on :func:`smooth_robustness` through ``problem.step`` and
+    the closed-loop ``control`` (batched over starts and restarts; gradients through the actors,
+    the switch of ``pi_RAS`` is discrete). The first step scores every start; each later step
+    optimises the ``settings.focus`` unfalsified starts with the lowest robustness (closest to
+    failing). The search ends when every start is falsified, when ``settings.patience`` steps in
+    a row falsified none, or at ``settings.iterations``: a policy that fails easily is done in a
+    few steps, a robust one is searched until the count stops growing. ``first`` (the learned
+    adversary's attack) is restart 0 and its failures need no search. Each start's failing (else
+    least robust) sequence is then re-rolled over all ``steps``; that rollout is the result, so
+    every failure is a real counterexample. The result's ``history``: the starts falsified after
+    each step."""
     s, device = settings, x0.device
     b, m = len(x0), problem.disturbance_dim
     horizon = min(s.horizon or steps, steps)
@@ -343,56 +372,57 @@ def gradient_falsify(
     best_rob = torch.full((b,), torch.inf, device=device)
     failed = torch.zeros(b, dtype=torch.bool, device=device) if first is None else ~first.success
     chunk_size = max(1, s.batch // s.restarts)
-    bar = progress_bar(progress, iterable=range(s.iterations), desc=desc, leave=False)
-    for it in bar:
-        active = (~failed).nonzero().squeeze(1)
-        if not len(active):
+    history: list[int] = []
+    bar = progress_bar(progress, total=s.iterations, desc=desc, leave=False)
+    for it in range(s.iterations):
+        unfalsified = (~failed).nonzero().squeeze(1)
+        if not len(unfalsified):
             break
+        active = unfalsified if it == 0 else unfalsified[best_rob[unfalsified].argsort()[: s.focus]]
         adam.zero_grad(set_to_none=True)
         for idx in active.split(chunk_size):
             zc = z[:, :, idx]  # [R, K, c, m]
             r, c = zc.shape[0], len(idx)
             d = (mid + half * zc).transpose(0, 1).reshape(horizon, r * c, m)
-            x = x0[idx].repeat(r, 1)
-            states = [x]
-            for t in range(horizon):
-                x = problem.step(x, control(x), d[t])
-                states.append(x)
-            states = torch.stack(states)
-            rob = smooth_robustness(problem, states, s.temperature, s.final_steps).view(r, c)
-            rob.sum().backward()
+            rob, fail = _window_robustness(problem, control, x0[idx].repeat(r, 1), d, s, steps)
+            rob[torch.isfinite(rob)].sum().backward()
             with torch.no_grad():
-                if horizon == steps:
-                    fail = ~ras_task_success(problem, states)
-                else:  # a safety violation in the window fails whatever follows
-                    fail = (problem.safety_margin(states) <= 0).any(0)
-                score = torch.where(fail.view(r, c), -torch.inf, rob.detach())
+                score = torch.where(fail.view(r, c), -torch.inf, rob.detach().view(r, c))
                 low_rob, which = score.min(0)
                 better = low_rob < best_rob[idx]
                 best_rob[idx] = torch.where(better, low_rob, best_rob[idx])
                 best_restart[idx] = torch.where(better, which, best_restart[idx])
-                head = d.detach().view(horizon, r, c, m)[
-                    :, which, torch.arange(c, device=device)
-                ]  # [K, c, m]
+                head = d.detach().view(horizon, r, c, m)[:, which, torch.arange(c, device=device)]
                 best_head[:, idx] = torch.where(better[:, None], head, best_head[:, idx])
                 failed[idx] |= fail.view(r, c).any(0)
-        bar.set_postfix(falsified=f"{int(failed.sum())}/{b}")
-        if it + 1 < s.iterations:
+        history.append(int(failed.sum()))
+        bar.update(1)
+        bar.set_postfix(falsified=f"{history[-1]}/{b}")
+        if len(history) > s.patience and history[-1] == history[-1 - s.patience]:
+            break
+        with torch.no_grad():  # a gradient through hundreds of steps can overflow: no NaN into z
+            if z.grad is not None:
+                z.grad.nan_to_num_(nan=0.0).clamp_(-1e15, 1e15)
             adam.step()
-            with torch.no_grad():
-                z.clamp_(-1, 1)
+            z.nan_to_num_(nan=0.0).clamp_(-1, 1)
     bar.close()
     sequence = seqs[best_restart, :, torch.arange(b, device=device)].transpose(0, 1).clone()  # [T, B, m]
     sequence[:horizon] = best_head
+    sequence = torch.where(torch.isfinite(sequence), sequence, mid)  # only sequences in the box
     with torch.no_grad():
         attack = play(problem, x0, control, OpenLoop(sequence), steps)
-    found = int(failed.sum())
+    attack.history = history
     log.info(
-        "%s: %d of %d starts falsified (%d flagged while searching)",
+        "%s: %d of %d starts falsified after %d search steps (%s)",
         desc,
         int((~attack.success).sum()),
         b,
-        found,
+        len(history),
+        "every start falsified"
+        if history and history[-1] == b
+        else f"cap of {s.iterations} reached"
+        if len(history) == s.iterations
+        else f"none newly falsified in the last {s.patience}",
     )
     return attack
 

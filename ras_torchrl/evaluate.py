@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import logging
 import time
 from collections.abc import Callable
 
@@ -24,6 +25,8 @@ from .networks import StageNetworks
 from .policy import SwitchingPolicy
 from .rollout import ras_task_success, reached_target, rollout
 from .targets import transform_hg
+
+log = logging.getLogger(__name__)
 
 
 # ----------------------------------------------------------------- helpers
@@ -229,7 +232,35 @@ def evaluate_claims(
         }
         counterexamples[key]["strongest"]["adversary"] = first[:n_in][~summary.success[:n_in]].cpu()
         replay_counterexamples(problem, control, counterexamples[key]["strongest"], plotted, device)
+        if (search := attacks[key].get("gradient")) is not None and search.history is not None:
+            out[f"{key}_gradient_search_falsified"] = search.history  # starts falsified per step
+            cap = (gradient or GradientSettings()).iterations
+            out[f"{key}_gradient_search_capped"] = len(search.history) >= cap  # still finding failures?
+    if "ra" in policies:
+        out.update(ra_succeeds_where_ras_fails(attacks, names, n_in))
     return out, counterexamples
+
+
+def ra_succeeds_where_ras_fails(attacks: dict, names, n_in: int) -> dict:
+    """Per adversary (and all at once, ``_strongest``), the inside starts from which the RA policy
+    succeeds and ``pi_RAS`` fails: ``pi_RAS`` should never be worse than the baseline it refines
+    (``ras_fails_where_ra_succeeds*``, counts); a warning names the strongest case."""
+    out = {}
+    for name in (*names, "strongest"):
+        if name == "strongest":
+            ras, ra = (strongest(attacks[k], names)[0].success for k in ("ras", "ra"))
+        else:
+            ras, ra = attacks["ras"][name].success, attacks["ra"][name].success
+        suffix = "" if name == "learned" else f"_{name}"
+        out[f"ras_fails_where_ra_succeeds{suffix}"] = int((~ras[:n_in] & ra).sum())
+    if worse := out["ras_fails_where_ra_succeeds_strongest"]:
+        log.warning(
+            "the RA policy succeeds from %d of the %d starts inside the learned RAS set where pi_RAS fails "
+            "(under the strongest adversary): pi_RAS is worse than the baseline there",
+            worse,
+            n_in,
+        )
+    return out
 
 
 def strongest(attacks: dict[str, Attack], names) -> tuple[Attack, torch.Tensor]:

@@ -35,7 +35,7 @@ WANDB_MODES = ("offline", "online", "disabled")
 MODE_ALIASES = {"dryrun": "offline", "run": "online"}
 LOGGERS = ("csv", "wandb", "none")
 #: the figures of a run directory logged as images
-FIGURES = ("sets", "curves", "counterexamples")
+FIGURES = ("sets", "curves", "counterexamples", "falsifier")
 #: the files of a run directory in its results artifact (``export/`` too, when there)
 RESULT_FILES = ("report.md", "metrics.json", "config.yaml", "config_eval.yaml", "ras_torchrl.log")
 

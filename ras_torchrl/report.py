@@ -153,6 +153,70 @@ def counterexamples_figure(problem: Problem, counterexamples: dict, point, dims,
     return True
 
 
+def falsifier_figure(metrics: dict, path: Path) -> bool:
+    """The gradient falsifier's starts falsified after each search step, per policy; ``False`` if
+    it did not run."""
+    curves = {k: metrics.get(f"{k}_gradient_search_falsified") for k in POLICY_NAMES}
+    curves = {k: v for k, v in curves.items() if v}
+    if not curves:
+        return False
+    fig, ax = plt.subplots(figsize=(7, 3.5), constrained_layout=True)
+    for key, counts in curves.items():
+        ax.plot(range(1, len(counts) + 1), counts, marker=".", label=POLICY_NAMES[key])
+    ax.set_xlabel("search step (Adam)")
+    ax.set_ylabel("starts falsified")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
+
+
+def baseline_lines(metrics: dict) -> list[str]:
+    """Whether ``pi_RAS`` is ever worse than the RA policy from the starts its set claims."""
+    worse = metrics.get("ras_fails_where_ra_succeeds_strongest")
+    if worse is None:
+        return []
+    n = metrics.get("eval_n_inside")
+    if worse:
+        return [
+            f"**The RA policy succeeds from {worse} of the {n} starts inside the learned RAS set where "
+            "`pi_RAS` fails** (under the strongest adversary; per adversary: "
+            + ", ".join(
+                f"{name} {metrics.get('ras_fails_where_ra_succeeds' + suffix(name))}"
+                for name in metrics.get("eval_adversaries", [])
+            )
+            + "). There `pi_RAS` is worse than the baseline it should beat.",
+            "",
+        ]
+    return [
+        f"From none of the {n} starts inside the learned RAS set does the RA policy succeed where "
+        "`pi_RAS` fails (under any adversary).",
+        "",
+    ]
+
+
+def falsifier_lines(metrics: dict, run_dir: Path) -> list[str]:
+    """The gradient falsifier's search: how many steps, and whether it had stopped finding failures."""
+    lines = []
+    for key, label in POLICY_NAMES.items():
+        counts = metrics.get(f"{key}_gradient_search_falsified")
+        if not counts:
+            continue
+        state = (
+            "**hit its cap while still searching**: a larger `eval.gradient.iterations` may find more"
+            if metrics.get(f"{key}_gradient_search_capped")
+            else "stopped: no new failure in its last steps (or every start falsified)"
+        )
+        lines.append(f"- {label}: {counts[-1]} starts falsified after {len(counts)} search steps; {state}.")
+    if not lines:
+        return []
+    out = ["### The gradient falsifier's search", "", *lines, ""]
+    if falsifier_figure(metrics, run_dir / "falsifier.png"):
+        out += ["![falsified starts per search step](falsifier.png)", ""]
+    return out
+
+
 # ----------------------------------------------------------------- the report
 def write_report(run_dir, problem: Problem, cfg, metrics: dict, counterexamples: dict | None = None) -> Path:
     """Write ``report.md`` (and ``curves.png``, ``counterexamples.png``) into ``run_dir``; the learning
@@ -183,6 +247,7 @@ def write_report(run_dir, problem: Problem, cfg, metrics: dict, counterexamples:
         table(["adversary", *(h for h, _ in COLUMNS), "seconds"], adversary_rows(metrics, COLUMNS)),
         "",
     ]
+    out += baseline_lines(metrics) + falsifier_lines(metrics, run_dir)
     if "grid_overclaim_share" in metrics:
         out += [
             "### Against the grid's exact RAS set",

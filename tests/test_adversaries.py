@@ -92,6 +92,32 @@ def test_gradient_search_is_batched_over_restarts_and_stops_when_falsified():
     assert (ras_task_success(DI, states)[rob > 0]).all()
 
 
+def test_gradient_search_runs_until_it_stops_finding_failures():
+    """The search's budget follows from the policy: a weak controller is falsified from every
+    start in a few steps; a strong one is searched until ``patience`` steps in a row find nothing
+    new, well before the cap; the history counts the starts falsified after each step."""
+    gen = torch.Generator().manual_seed(0)
+    steps = 60
+    s = GradientSettings(iterations=200, patience=5, focus=16, restarts=2)
+
+    def weak(x):  # drives the state out of the box
+        return torch.full_like(x[..., :1], 3.0)
+
+    x0 = DI.sample(32, generator=gen)
+    attack = gradient_falsify(DI, weak, x0, steps, s, gen)
+    assert not attack.success.any() and attack.history[-1] == 32 and len(attack.history) <= 3
+
+    ref = solve(DI, resolution=101, control_points=7, disturbance_points=5, tolerance=1e-4)
+    pi = policies.GridSwitchingPolicy(ref)
+    x = DI.sample(400, generator=gen)
+    inside = x[policies.value_at(ref, "V", x) > 0.2][:24]  # deep inside the true RAS set
+    attack = gradient_falsify(DI, pi.control, inside, steps, s, gen)
+    history = attack.history
+    assert s.patience < len(history) < s.iterations  # stopped by patience, not by the cap
+    assert history == sorted(history) and history[-1] == history[-1 - s.patience]
+    assert int((~attack.success).sum()) <= 2  # the exact set holds (up to the grid's resolution)
+
+
 def test_strongest_is_success_against_every_adversary():
     t = torch.tensor
     attacks = {

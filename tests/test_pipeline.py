@@ -354,6 +354,8 @@ def compose(overrides):
         ("eval.best_response.updates=0", "eval.best_response.updates must be >= 1"),
         ("eval.gradient.iterations=0", "eval.gradient.iterations must be >= 1"),
         ("eval.gradient.restarts=0", "eval.gradient.restarts must be >= 1"),
+        ("eval.gradient.patience=0", "eval.gradient.patience must be >= 1"),
+        ("eval.gradient.focus=0", "eval.gradient.focus must be >= 1"),
         ("eval.gradient.lr=0", "eval.gradient.lr must be > 0"),
         ("algo.network.ensemble=0", "algo.network.ensemble must be >= 1"),
         ("algo.critic_loss.loss_function=huber", "unknown algo.critic_loss.loss_function 'huber'"),
