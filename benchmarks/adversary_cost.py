@@ -9,12 +9,11 @@ network sizes; extra Hydra ``overrides`` such as ``eval.gradient.iterations=5`` 
 ``--run-dir`` the networks are untrained at the default sizes: the cost of a rollout does not
 depend on the weights (their critics get random last layers, shifted so that ``V > 0`` on about
 half of the box).
-The ``gradient`` search scores every start once, then optimises the ``eval.gradient.focus``
-least robust unfalsified ones per step until ``eval.gradient.patience`` steps in a row find no new
-failure, or ``eval.gradient.iterations``; its cost depends on the policy. ``gradient bound`` is its
-cost when nothing is ever falsified, at the cap (first pass on all starts and restarts, then the
-cap's focus steps); ``gradient at patience`` the same search stopped by ``patience`` (a robust
-policy's cost).
+The ``gradient`` search optimises every start not yet falsified until ``eval.gradient.patience``
+steps in a row find no new failure, or ``eval.gradient.iterations``; its cost depends on the
+policy. ``gradient bound`` is its cost when nothing is ever falsified, at the cap (one step on all
+starts and restarts, final replay included, times the cap); ``gradient at patience`` the same
+search stopped by ``patience`` (a robust policy's cost).
 """
 
 from __future__ import annotations
@@ -98,20 +97,16 @@ def main() -> None:
                 gradient, best_response,
             )[0]  # fmt: skip
 
-    def gradient_steps() -> tuple[float, float]:
-        """Seconds of the search's first step (every start) and of one later step (``focus``
-        starts), ``pi_RAS`` and RA together, no learned restart to skip."""
+    def gradient_bound() -> float:
+        """Seconds of one search step with every start searched (no learned restart to skip)."""
         pi = SwitchingPolicy(p, h, v, hg_threshold)
         x0 = p.sample(n_in + n_out, generator=torch.Generator().manual_seed(cfg.seed))
-        seconds = []
-        for starts in (slice(None), slice(gradient.focus)):
-            one = dataclasses.replace(gradient, iterations=1)
-            start = time.perf_counter()
-            with torch.enable_grad():
-                for control, x in ((pi, x0[starts]), (ra.control_policy, x0[:n_in][starts])):
-                    gradient_falsify(p, control, x, steps, one, torch.Generator().manual_seed(0))
-            seconds.append(time.perf_counter() - start)
-        return seconds[0], seconds[1]
+        one = dataclasses.replace(gradient, iterations=1)
+        start = time.perf_counter()
+        with torch.enable_grad():
+            for control, x in ((pi, x0), (ra.control_policy, x0[:n_in])):
+                gradient_falsify(p, control, x, steps, one, torch.Generator().manual_seed(0))
+        return time.perf_counter() - start
 
     print(f"{'adversary':<16} {'seconds':>9}   (pi_RAS + RA; pi_RAS success inside the set against it)")
     total = 0.0
@@ -121,12 +116,10 @@ def main() -> None:
         *(("gradient bound",) if "gradient" in args.adversaries else ()),
     ):
         if name == "gradient bound":
-            first, later = (
-                statistics.median(t) for t in zip(*(gradient_steps() for _ in range(args.repeats)))
-            )
-            print(f"{name:<16} {first + (gradient.iterations - 1) * later:>9.1f}   (at the cap)")
-            at_patience = first + gradient.patience * later
-            print(f"{'gradient at patience':<16} {at_patience:>9.1f}   (nothing falsified)")
+            step = statistics.median(gradient_bound() for _ in range(args.repeats))
+            print(f"{name:<16} {step * gradient.iterations:>9.1f}   (at the cap)")
+            patience = step * (gradient.patience + 1)
+            print(f"{'gradient at patience':<16} {patience:>9.1f}   (nothing falsified)")
             continue
         runs = [claims(() if name == "learned" else (name,)) for _ in range(args.repeats)]
         median = statistics.median(m[f"eval_seconds_{name}"] for m in runs)

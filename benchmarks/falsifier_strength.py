@@ -29,10 +29,10 @@ def attacks() -> dict[str, GradientSettings]:
     return {
         "default (converging)": default,
         "previous default (10 steps, first 100)": dataclasses.replace(
-            default, iterations=10, horizon=100, patience=10, focus=10**9
+            default, iterations=10, horizon=100, patience=10
         ),
         "reference (60 steps, whole horizon)": dataclasses.replace(
-            default, iterations=60, horizon=None, patience=60, focus=10**9
+            default, iterations=60, horizon=None, patience=60
         ),
     }
 

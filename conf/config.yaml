@@ -60,7 +60,6 @@ eval:
     # a search that runs until it stops finding failures (ras_torchrl/adversaries.py, gradient_falsify)
     iterations: 300    # cap on the Adam steps of one attack
     patience: 20       # it stops once this many steps in a row falsified no new start
-    focus: 256         # starts optimised per step: the unfalsified ones with the lowest robustness
     restarts: 3        # the learned adversary's sequence, each box vertex held, then uniform and bang-bang
     lr: 0.5            # Adam step, in units of the box's half-width (bang-bang optima: large steps)
     # leading steps optimised (null: the whole rollout, eval.steps); later steps keep the restart's

@@ -273,7 +273,6 @@ class GradientSettings:
 
     iterations: int = 300  #: cap on the Adam steps of one attack
     patience: int = 20  #: stop once this many steps in a row falsified no new start
-    focus: int = 256  #: starts optimised per step: the unfalsified ones closest to failing
     restarts: int = 3  #: the learned adversary's sequence, a held vertex, uniform, bang-bang, ...
     lr: float = 0.5  #: Adam step, in units of the box's half-width
     horizon: int | None = None  #: leading steps optimised (``None``: the whole rollout)
@@ -347,11 +346,11 @@ def gradient_falsify(
     Each restart's leading ``settings.horizon`` steps (default: all), ``d = mid + half * z`` with
     ``z`` in ``[-1, 1]``, take Adam steps on :func:`smooth_robustness` through ``problem.step`` and
     the closed-loop ``control`` (batched over starts and restarts; gradients through the actors,
-    the switch of ``pi_RAS`` is discrete). The first step scores every start; each later step
-    optimises the ``settings.focus`` unfalsified starts with the lowest robustness (closest to
-    failing). The search ends when every start is falsified, when ``settings.patience`` steps in
-    a row falsified none, or at ``settings.iterations``: a policy that fails easily is done in a
-    few steps, a robust one is searched until the count stops growing. ``first`` (the learned
+    the switch of ``pi_RAS`` is discrete). Every step optimises every start not yet falsified
+    (a falsified one costs nothing more). The search ends when every start is falsified, when
+    ``settings.patience`` steps in a row falsified none, or at ``settings.iterations``: a policy
+    that fails easily is done in a few steps, a robust one is searched until the count stops
+    growing. ``first`` (the learned
     adversary's attack) is restart 0 and its failures need no search. Each start's failing (else
     least robust) sequence is then re-rolled over all ``steps``; that rollout is the result, so
     every failure is a real counterexample. The result's ``history``: the starts falsified after
@@ -374,11 +373,10 @@ def gradient_falsify(
     chunk_size = max(1, s.batch // s.restarts)
     history: list[int] = []
     bar = progress_bar(progress, total=s.iterations, desc=desc, leave=False)
-    for it in range(s.iterations):
-        unfalsified = (~failed).nonzero().squeeze(1)
-        if not len(unfalsified):
+    for _ in range(s.iterations):
+        active = (~failed).nonzero().squeeze(1)
+        if not len(active):
             break
-        active = unfalsified if it == 0 else unfalsified[best_rob[unfalsified].argsort()[: s.focus]]
         adam.zero_grad(set_to_none=True)
         for idx in active.split(chunk_size):
             zc = z[:, :, idx]  # [R, K, c, m]

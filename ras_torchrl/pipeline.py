@@ -136,7 +136,6 @@ def validate_eval(e: DictConfig) -> None:
         "eval.gradient.iterations": (e.gradient.iterations, 1),
         "eval.gradient.restarts": (e.gradient.restarts, 1),
         "eval.gradient.patience": (e.gradient.patience, 1),
-        "eval.gradient.focus": (e.gradient.focus, 1),
         "eval.gradient.batch": (e.gradient.batch, 1),
         "eval.gradient.final_steps": (e.gradient.final_steps, 1),
     }

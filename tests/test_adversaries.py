@@ -98,7 +98,7 @@ def test_gradient_search_runs_until_it_stops_finding_failures():
     new, well before the cap; the history counts the starts falsified after each step."""
     gen = torch.Generator().manual_seed(0)
     steps = 60
-    s = GradientSettings(iterations=200, patience=5, focus=16, restarts=2)
+    s = GradientSettings(iterations=200, patience=5, restarts=2)
 
     def weak(x):  # drives the state out of the box
         return torch.full_like(x[..., :1], 3.0)

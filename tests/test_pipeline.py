@@ -355,7 +355,6 @@ def compose(overrides):
         ("eval.gradient.iterations=0", "eval.gradient.iterations must be >= 1"),
         ("eval.gradient.restarts=0", "eval.gradient.restarts must be >= 1"),
         ("eval.gradient.patience=0", "eval.gradient.patience must be >= 1"),
-        ("eval.gradient.focus=0", "eval.gradient.focus must be >= 1"),
         ("eval.gradient.lr=0", "eval.gradient.lr must be > 0"),
         ("algo.network.ensemble=0", "algo.network.ensemble must be >= 1"),
         ("algo.critic_loss.loss_function=huber", "unknown algo.critic_loss.loss_function 'huber'"),
