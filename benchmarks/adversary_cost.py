@@ -9,9 +9,11 @@ network sizes; extra Hydra ``overrides`` such as ``eval.gradient.iterations=5`` 
 ``--run-dir`` the networks are untrained at the default sizes: the cost of a rollout does not
 depend on the weights (their critics get random last layers, shifted so that ``V > 0`` on about
 half of the box).
-The ``gradient`` search stops per start once falsified, so its cost depends on how many starts
-survive; ``gradient bound`` is its cost with every start searched for every iteration (one
-iteration on all starts and restarts, final replay included, times ``eval.gradient.iterations``).
+The ``gradient`` search optimises every start not yet falsified until ``eval.gradient.patience``
+steps in a row find no new failure, or ``eval.gradient.iterations``; its cost depends on the
+policy. ``gradient bound`` is its cost when nothing is ever falsified, at the cap (one step on all
+starts and restarts, final replay included, times the cap); ``gradient at patience`` the same
+search stopped by ``patience`` (a robust policy's cost).
 """
 
 from __future__ import annotations
@@ -96,7 +98,7 @@ def main() -> None:
             )[0]  # fmt: skip
 
     def gradient_bound() -> float:
-        """One iteration with every start searched (no learned restart to skip), times the budget."""
+        """Seconds of one search step with every start searched (no learned restart to skip)."""
         pi = SwitchingPolicy(p, h, v, hg_threshold)
         x0 = p.sample(n_in + n_out, generator=torch.Generator().manual_seed(cfg.seed))
         one = dataclasses.replace(gradient, iterations=1)
@@ -104,7 +106,7 @@ def main() -> None:
         with torch.enable_grad():
             for control, x in ((pi, x0), (ra.control_policy, x0[:n_in])):
                 gradient_falsify(p, control, x, steps, one, torch.Generator().manual_seed(0))
-        return (time.perf_counter() - start) * gradient.iterations
+        return time.perf_counter() - start
 
     print(f"{'adversary':<16} {'seconds':>9}   (pi_RAS + RA; pi_RAS success inside the set against it)")
     total = 0.0
@@ -114,7 +116,10 @@ def main() -> None:
         *(("gradient bound",) if "gradient" in args.adversaries else ()),
     ):
         if name == "gradient bound":
-            print(f"{name:<16} {statistics.median(gradient_bound() for _ in range(args.repeats)):>9.1f}")
+            step = statistics.median(gradient_bound() for _ in range(args.repeats))
+            print(f"{name:<16} {step * gradient.iterations:>9.1f}   (at the cap)")
+            patience = step * (gradient.patience + 1)
+            print(f"{'gradient at patience':<16} {patience:>9.1f}   (nothing falsified)")
             continue
         runs = [claims(() if name == "learned" else (name,)) for _ in range(args.repeats)]
         median = statistics.median(m[f"eval_seconds_{name}"] for m in runs)
