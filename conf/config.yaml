@@ -58,7 +58,7 @@ eval:
     batch_size: 256  # null: algo.stages.<H|V>.batch_size (cost per update grows with it)
   gradient:
     # a search that runs until it stops finding failures (ras_torchrl/adversaries.py, gradient_falsify)
-    iterations: 300    # cap on the Adam steps of one attack
+    iterations: 60     # cap on the Adam steps of one attack (its cost: docs/benchmarks.md)
     patience: 20       # it stops once this many steps in a row falsified no new start
     restarts: 3        # the learned adversary's sequence, each box vertex held, then uniform and bang-bang
     lr: 0.5            # Adam step, in units of the box's half-width (bang-bang optima: large steps)
@@ -67,7 +67,7 @@ eval:
     horizon: null
     temperature: 0.05  # of the soft minima in the robustness (margin units)
     final_steps: 1     # the last states whose g enters the robustness (1: the protocol's RAS task)
-    batch: 1024        # trajectories per forward/backward pass (bounds the memory)
+    batch: 3072        # trajectories per forward/backward pass (bounds the memory)
   plot_counterexamples: 16  # strongest-adversary counterexamples re-rolled and plotted in report.md
   # set quality during training (picks the best checkpoint): rollouts when there is no grid
   train_states: 1000

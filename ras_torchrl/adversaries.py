@@ -257,14 +257,14 @@ def train_best_response(
 class GradientSettings:
     """``eval.gradient`` (conf/config.yaml): a search that runs until it stops finding failures."""
 
-    iterations: int = 300  #: cap on the Adam steps of one attack
+    iterations: int = 60  #: cap on the Adam steps of one attack
     patience: int = 20  #: stop once this many steps in a row falsified no new start
     restarts: int = 3  #: the learned adversary's sequence, a held vertex, uniform, bang-bang, ...
     lr: float = 0.5  #: Adam step, in units of the box's half-width
     horizon: int | None = None  #: leading steps optimised (``None``: the whole rollout)
     temperature: float = 0.05  #: of the soft minima (margin units)
     final_steps: int = 1  #: the last states whose g enters the robustness (1: the protocol's task)
-    batch: int = 1024  #: trajectories per forward/backward pass (memory)
+    batch: int = 3072  #: trajectories per forward/backward pass (memory)
 
 
 def soft_min(v: torch.Tensor, temperature: float, dim: int = 0) -> torch.Tensor:
