@@ -102,8 +102,15 @@ def curves_figure(run_dirs, path: Path) -> bool:
         if stages.count(stage) > 1:  # several runs logged into this directory: name the run
             label += f", {f.parents[3].name}"
         ax.plot(steps, values, marker=".", label=label)
-    ax.set_xlabel("gradient updates")
-    ax.set_ylabel("score (IoU with the grid, or net verified fraction)")
+    return save_curves(
+        fig, ax, "gradient updates", "score (IoU with the grid, or net verified fraction)", path
+    )
+
+
+def save_curves(fig, ax, xlabel: str, ylabel: str, path: Path) -> bool:
+    """Label, grid and legend a curves plot, write it to ``path`` and close it."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.savefig(path, dpi=110)
@@ -184,13 +191,7 @@ def falsifier_figure(metrics: dict, path: Path) -> bool:
     fig, ax = plt.subplots(figsize=(7, 3.5), constrained_layout=True)
     for key, counts in curves.items():
         ax.plot(range(1, len(counts) + 1), counts, marker=".", label=POLICY_NAMES[key])
-    ax.set_xlabel("search step (Adam)")
-    ax.set_ylabel("starts falsified")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return True
+    return save_curves(fig, ax, "search step (Adam)", "starts falsified", path)
 
 
 def baseline_lines(metrics: dict) -> list[str]:
