@@ -299,20 +299,20 @@ def restart_sequences(
 def _window_robustness(problem: Problem, control: Policy, x0, d, settings: GradientSettings, steps: int):
     """Roll ``control`` from ``x0 [N, n]`` under ``d [K, N, m]``: the soft robustness ``[N]``
     (differentiable in ``d``) and whether each fails in the window (a safety violation fails
-    whatever follows; with the whole horizon, the RAS task itself). A trajectory that is not
-    finite is no counterexample: it never fails here, and its robustness is ``inf``."""
+    whatever follows; with the whole horizon, the RAS task itself). Only a trajectory's finite
+    prefix is judged: a safety violation there fails it; one that is not finite to its end and
+    safe until then is no counterexample (its robustness is ``inf``)."""
     states = [x0]
     for t in range(d.shape[0]):
         states.append(problem.step(states[-1], control(states[-1]), d[t]))
     states = torch.stack(states)
     rob = smooth_robustness(problem, states, settings.temperature, settings.final_steps)
     with torch.no_grad():
-        finite = torch.isfinite(states).all(-1).all(0) & torch.isfinite(rob)
-        if d.shape[0] == steps:
-            fail = ~ras_task_success(problem, states)
-        else:
-            fail = (problem.safety_margin(states) <= 0).any(0)
-    return torch.where(finite, rob, torch.inf), fail & finite
+        ok = torch.isfinite(states).all(-1).int().cummin(0).values.bool()  # [T+1, N]: finite so far
+        unsafe = ((problem.safety_margin(states) <= 0) & ok).any(0)
+        finite = ok[-1] & torch.isfinite(rob)
+        fail = unsafe | (finite & ~ras_task_success(problem, states)) if d.shape[0] == steps else unsafe
+    return torch.where(finite, rob, torch.inf), fail
 
 
 def gradient_falsify(

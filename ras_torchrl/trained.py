@@ -96,6 +96,18 @@ class TrainedRun:
         return (states.cpu().numpy(), success.cpu().numpy()) if as_numpy else (states, success)
 
 
+def _source(configured, run_dir: Path) -> Path:
+    """Where a stage came from: the run directory, or its ``<stage>_checkpoint`` (a relative one is
+    relative to the directory the run was started from, Hydra's ``runtime.cwd``)."""
+    if not configured:
+        return run_dir
+    path = Path(configured)
+    hydra_file = run_dir / ".hydra" / "hydra.yaml"
+    if not path.is_absolute() and not path.exists() and hydra_file.is_file():
+        path = Path(OmegaConf.load(hydra_file).hydra.runtime.cwd) / path
+    return path
+
+
 def load(run_dir, device: str = "cpu") -> TrainedRun:
     """The trained run in ``run_dir`` (a directory of ``stage=all``, or of ``stage=V`` whose stage H
     is found through its ``h_checkpoint``); see :class:`TrainedRun`."""
@@ -107,7 +119,7 @@ def load(run_dir, device: str = "cpu") -> TrainedRun:
     problem = problem_from_config(
         cfg.env.name, cfg.env.get("problem"), OmegaConf.to_container(cfg.env.overrides, resolve=True)
     )
-    h_source = cfg.get("h_checkpoint") or run_dir
-    v_source = cfg.get("v_checkpoint") or run_dir
+    h_source = _source(cfg.get("h_checkpoint"), run_dir)
+    v_source = _source(cfg.get("v_checkpoint"), run_dir)
     policy = SwitchingPolicy.from_run_dir(problem, h_source, v_source, device=device).eval()
     return TrainedRun(run_dir, cfg, problem, policy)

@@ -135,6 +135,8 @@ class StageTrainer:
             log.info("stage %s already trained (%d updates, %s)", self.stage, self.updates, self.stop_reason)
             self.done = True
             return self.best_metrics
+        if not self.done and self.stop_reason == "patience" and not self._still_done():
+            self.stop_reason = None  # stopped by patience, killed before the end: a larger patience goes on
         if self.done:  # resumed with a larger budget: train on (the best checkpoint so far stays)
             log.info("stage %s: continuing from %d to %d updates", self.stage, self.updates, self.total)
             self.done, self.stop_reason, self.converged = False, None, None

@@ -118,6 +118,29 @@ def test_gradient_search_runs_until_it_stops_finding_failures():
     assert int((~attack.success).sum()) <= 2  # the exact set holds (up to the grid's resolution)
 
 
+def test_a_trajectory_that_diverges_after_leaving_the_safe_set_still_fails():
+    """Only the finite prefix is judged: a run that leaves the box and then overflows is a real
+    counterexample (the search keeps it), one that is never finite is none."""
+    from ras_torchrl.adversaries import _window_robustness
+
+    x0 = torch.zeros(4, 2)
+    s = GradientSettings()
+    d = torch.zeros(80, 4, 1)
+
+    def runaway(x):  # full throttle, then inf once out of the box: safe, unsafe, then not finite
+        out = torch.full_like(x[..., :1], 3.0)
+        return torch.where(DI.safety_margin(x)[..., None] <= 0, torch.inf, out)
+
+    _, fail = _window_robustness(DI, runaway, x0, d, s, steps=80)
+    assert fail.all()
+
+    def broken(x):  # not finite from the first step, never unsafe before that
+        return torch.full_like(x[..., :1], torch.nan)
+
+    rob, fail = _window_robustness(DI, broken, x0, d, s, steps=80)
+    assert not fail.any() and torch.isinf(rob).all()
+
+
 def test_strongest_is_success_against_every_adversary():
     t = torch.tensor
     attacks = {

@@ -202,3 +202,17 @@ def test_export_json_names_the_inputs_and_outputs(sweep):
     assert info["control_names"] == list(p.control_names)
     assert info["disturbance_names"] == list(p.disturbance_names)
     assert info["ras_torchrl"] == ras_torchrl.__version__ and info["onnx_opset"] >= 18
+
+
+def test_load_finds_a_relative_checkpoint_from_another_directory(tmp_path, monkeypatch):
+    from omegaconf import OmegaConf
+
+    from ras_torchrl.trained import _source
+
+    run_dir, started = tmp_path / "run", tmp_path / "started_here"
+    (started / "outputs" / "h").mkdir(parents=True)
+    (run_dir / ".hydra").mkdir(parents=True)
+    OmegaConf.save({"hydra": {"runtime": {"cwd": str(started)}}}, run_dir / ".hydra" / "hydra.yaml")
+    monkeypatch.chdir(tmp_path)  # not where the run was started
+    assert _source("outputs/h", run_dir) == started / "outputs" / "h"
+    assert _source(None, run_dir) == run_dir
