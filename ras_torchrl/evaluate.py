@@ -197,6 +197,7 @@ def evaluate_claims(
     if ra_nets is not None:
         policies["ra"] = (ra_nets.control_policy, x_in)
     attacks: dict = {key: {} for key in policies}
+    summaries: dict = {}  # the strongest-of-all attack per policy
     seconds = dict.fromkeys(names, 0.0)
     for key, (control, x0) in policies.items():
         for name in names:
@@ -213,6 +214,7 @@ def evaluate_claims(
         out["grid_overclaim_share"] = rate(~in_truth[:n_in])
     for key, (control, x0) in policies.items():
         summary, first = strongest(attacks[key], names)
+        summaries[key] = summary
         for name, attack in (*attacks[key].items(), ("strongest", summary)):
             suffix = "" if name == "learned" else f"_{name}"
             ok = attack.success
@@ -237,20 +239,19 @@ def evaluate_claims(
             cap = (gradient or GradientSettings()).iterations
             out[f"{key}_gradient_search_capped"] = len(search.history) >= cap  # still finding failures?
     if "ra" in policies:
-        out.update(ra_succeeds_where_ras_fails(attacks, names, n_in))
+        per_adversary = {k: {**attacks[k], "strongest": summaries[k]} for k in policies}
+        out.update(ra_succeeds_where_ras_fails(per_adversary, n_in))
     return out, counterexamples
 
 
-def ra_succeeds_where_ras_fails(attacks: dict, names, n_in: int) -> dict:
-    """Per adversary (and all at once, ``_strongest``), the inside starts from which the RA policy
-    succeeds and ``pi_RAS`` fails: ``pi_RAS`` should never be worse than the baseline it refines
-    (``ras_fails_where_ra_succeeds*``, counts); a warning names the strongest case."""
+def ra_succeeds_where_ras_fails(attacks: dict, n_in: int) -> dict:
+    """Per adversary of ``attacks["ras"]`` and ``attacks["ra"]`` (``"strongest"`` among them), the
+    inside starts from which the RA policy succeeds and ``pi_RAS`` fails: ``pi_RAS`` should never be
+    worse than the baseline it refines (``ras_fails_where_ra_succeeds*``, counts); a warning names
+    the strongest case."""
     out = {}
-    for name in (*names, "strongest"):
-        if name == "strongest":
-            ras, ra = (strongest(attacks[k], names)[0].success for k in ("ras", "ra"))
-        else:
-            ras, ra = attacks["ras"][name].success, attacks["ra"][name].success
+    for name in attacks["ras"]:
+        ras, ra = attacks["ras"][name].success, attacks["ra"][name].success
         suffix = "" if name == "learned" else f"_{name}"
         out[f"ras_fails_where_ra_succeeds{suffix}"] = int((~ras[:n_in] & ra).sum())
     if worse := out["ras_fails_where_ra_succeeds_strongest"]:

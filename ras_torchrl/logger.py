@@ -28,6 +28,8 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
+from .checkpoint import write_json
+
 log = logging.getLogger(__name__)
 
 WANDB_MODES = ("offline", "online", "disabled")
@@ -138,8 +140,6 @@ class WandbRunLogger(CSVRunLogger):
                 **(init or {}),
             }
         )
-        from .checkpoint import write_json  # the ids of this directory's wandb runs, per job type
-
         write_json(ids_path, {**ids, job_type: run_id})
         self.run.define_metric("update")
         self._stages: set[str] = set()

@@ -43,18 +43,22 @@ class TrainedRun:
         self.values = MonitoredValues(policy)
         self.device = next(policy.v_nets.parameters()).device
 
-    def _apply(self, fn, x):
-        as_numpy = not isinstance(x, torch.Tensor)
-        t = torch.as_tensor(np.asarray(x) if as_numpy else x, dtype=torch.float32).to(self.device)
+    def _states(self, x) -> torch.Tensor:
+        """``x`` (numpy or torch, ``(n,)`` or ``(B, n)``) as a float32 tensor on the run's device."""
+        t = torch.as_tensor(np.asarray(x) if not isinstance(x, torch.Tensor) else x, dtype=torch.float32)
         if t.shape[-1] != self.problem.state_dim or t.ndim not in (1, 2):
             raise ValueError(
                 f"states of {self.problem.name} have shape (n,) or (B, n) with n = "
                 f"{self.problem.state_dim}, got {tuple(t.shape)}"
             )
+        return t.to(self.device)
+
+    def _apply(self, fn, x):
+        t = self._states(x)
         with torch.no_grad():
             out = fn(t.unsqueeze(0) if t.ndim == 1 else t)
         out = out.squeeze(0) if t.ndim == 1 else out
-        return out.cpu().numpy() if as_numpy else out
+        return out if isinstance(x, torch.Tensor) else out.cpu().numpy()
 
     def pi_ras(self, x):
         """``pi_RAS(x)``: ``pi_H`` where ``H_g(x) > 0``, ``pi_V`` elsewhere (actions ``(B, m_u)``)."""
@@ -87,13 +91,15 @@ class TrainedRun:
         horizon: the run's ``eval.steps``), and whether each does the RAS task ``(B,)``."""
         steps = int(self.config.eval.steps if steps is None else steps)
         d = self.disturbance(adversary, seed)
-        as_numpy = not isinstance(x0, torch.Tensor)
-        x = torch.as_tensor(np.asarray(x0) if as_numpy else x0, dtype=torch.float32).to(self.device)
-        x = x.unsqueeze(0) if x.ndim == 1 else x
+        x = self._states(x0)
         with torch.no_grad():
-            states = rollout(self.problem, x, self.policy, d, steps)
+            states = rollout(self.problem, x.unsqueeze(0) if x.ndim == 1 else x, self.policy, d, steps)
             success = ras_task_success(self.problem, states)
-        return (states.cpu().numpy(), success.cpu().numpy()) if as_numpy else (states, success)
+        return (
+            (states, success)
+            if isinstance(x0, torch.Tensor)
+            else (states.cpu().numpy(), success.cpu().numpy())
+        )
 
 
 def _source(configured, run_dir: Path) -> Path:

@@ -71,6 +71,12 @@ def test_stage_all_writes_checkpoints_metrics_and_grid_values(tmp_path):
     ):
         assert key in metrics, key
         assert metrics[key] is None or 0 <= metrics[key] <= (1 if "seconds" not in key else 1e4)
+    # the falsifier's counts per step never fall; pi_RAS is worse than RA from a count of inside starts
+    counts = metrics["ras_gradient_search_falsified"]  # empty when the learned adversary falsified all
+    assert counts == sorted(counts) and all(
+        c <= metrics["eval_n_inside"] + metrics["eval_n_outside"] for c in counts
+    )
+    assert 0 <= metrics["ras_fails_where_ra_succeeds_strongest"] <= metrics["eval_n_inside"]
     assert metrics["updates_H"] == metrics["updates_V"] == 60
     assert {s: Path(p).name for s, p in metrics["eval_sources"].items()} == {
         s: f"{s}_best.pt" for s in ("H", "V", "RA")

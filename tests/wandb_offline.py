@@ -42,7 +42,7 @@ def read_run(run_dir: Path) -> dict:
     """``offline-run-*`` folder -> its id, name, group, job type, tags, exit code (``None``: not
     finished), summary (the last value of each key), history keys and image files."""
     (log,) = Path(run_dir).glob("run-*.wandb")
-    out = {"exit_code": None, "summary": {}, "history_keys": set(), "tables": set()}
+    out = {"exit_code": None, "summary": {}, "history_keys": set()}
     for r in records(log):
         kind = r.WhichOneof("record_type")
         if kind == "run":
