@@ -165,6 +165,27 @@ def test_tabular_algo_through_hydra(tmp_path):
         assert (tmp_path / png).stat().st_size > 0
 
 
+def test_tabular_without_a_certified_clbf(tmp_path):
+    """Constants where no LQR design certifies a CLBF: the grid solution still arrives, with a
+    warning and an empty CLBF set, instead of a failed run."""
+    run(
+        [
+            "algo=tabular",
+            "env=double_integrator",
+            "+env.overrides.u_max=2.5",
+            "+env.overrides.dt=0.05",
+            "algo.resolution=41",
+            "progress_bar=false",
+            "threads=1",
+            f"hydra.run.dir={tmp_path}",
+        ]
+    )
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["clbf_volume"] == 0.0 and m["clbf_lqr_weights"] is None and "clbf_inside_ras" not in m
+    assert 0 < m["ras_volume"] and m["oracle_ras_volume"] > 0
+    assert "no LQR design" in (tmp_path / "ras_torchrl.log").read_text()
+
+
 def test_stage_v_needs_a_matching_h_checkpoint(tmp_path):
     proc = run([*TINY, "stage=V", f"hydra.run.dir={tmp_path / 'v'}"], check=False)
     assert proc.returncode != 0 and "needs a trained stage H" in proc.stderr

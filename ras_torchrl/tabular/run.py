@@ -6,6 +6,7 @@ Called by the Hydra entry point as ``run(problem, cfg.algo, run_dir, cfg.env.sli
 
 from __future__ import annotations
 
+import logging
 import pathlib
 
 import numpy as np
@@ -15,6 +16,8 @@ from ..checkpoint import write_json
 from ..rollout import ras_task_success, rollout
 from . import figures, policies
 from .solver import solve_from_config
+
+log = logging.getLogger(__name__)
 
 
 def _trajectory(solution, start, steps):
@@ -64,17 +67,21 @@ def run(problem, cfg, run_dir: pathlib.Path, plane=None, progress="auto") -> dic
         from .clbf import clbf_baseline
         from .polygon import reach_avoid_stay_set, viability_kernel
 
-        clbf = clbf_baseline(problem)
-        clbf_mask = torch.from_numpy(clbf.contains(solution.grid.points().cpu().double().numpy()))
         kernel = viability_kernel(problem)
         ras = reach_avoid_stay_set(problem, kernel.polygon)
-        metrics.update(
-            clbf_volume=clbf.volume,
-            clbf_lqr_weights={"q2": clbf.q2, "r": clbf.r},
-            clbf_inside_ras=bool((~clbf_mask | solution.ras_set.cpu()).all()),
-            oracle_as_volume=kernel.area,
-            oracle_ras_volume=ras.area,
-        )
+        metrics.update(oracle_as_volume=kernel.area, oracle_ras_volume=ras.area)
+        try:
+            clbf = clbf_baseline(problem)
+        except ValueError as err:  # e.g. constants for which no LQR design certifies: the set is empty
+            log.warning("CLBF baseline: %s; its set is empty (clbf_volume 0)", err)
+            metrics.update(clbf_volume=0.0, clbf_lqr_weights=None)
+        else:
+            clbf_mask = torch.from_numpy(clbf.contains(solution.grid.points().cpu().double().numpy()))
+            metrics.update(
+                clbf_volume=clbf.volume,
+                clbf_lqr_weights={"q2": clbf.q2, "r": clbf.r},
+                clbf_inside_ras=bool((~clbf_mask | solution.ras_set.cpu()).all()),
+            )
     if bool(solution.ras_set.any()):
         states, switch, success = _trajectory(solution, [float(v) for v in start], cfg.trajectory_steps)
         metrics["trajectory"] = {
