@@ -31,6 +31,14 @@ threads: null
 progress_bar: auto
 # continue an interrupted run: point hydra.run.dir at its run directory and set resume=true
 resume: false
+# a plan (e.g. stage=all) within this many minutes of wall clock; null: no limit (each stage runs to
+# algo.stages.<S>.updates or its stop rule). When a step starts it gets its share of the time left
+# (share / the shares of it and the steps after it): a training stage stops there (stop_<S>: time),
+# the evaluation starts no adversary after it and stops the falsifier there (ras_torchrl/budget.py).
+# A resumed run gets a new budget; a stage that stopped at its share stays done
+budget:
+  minutes: null
+  shares: {H: 0.25, V: 0.3, RA: 0.2, eval: 0.25}
 # where finished stages come from when this run does not train them (checkpoint file or run dir);
 # null: this run directory
 h_checkpoint: null

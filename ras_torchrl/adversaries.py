@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import time
 from collections.abc import Callable
 
 import torch
@@ -325,9 +326,10 @@ def gradient_falsify(
     first: Attack | None = None,
     desc: str = "",
     progress=False,
+    deadline: float | None = None,
 ) -> Attack:
     """Per start, search an open-loop disturbance sequence in the box that makes ``control`` fail,
-    until the search stops finding failures.
+    until the search stops finding failures (or at ``deadline``, a ``time.monotonic()`` value).
 
     Each restart's leading ``settings.horizon`` steps (default: all), ``d = mid + half * z`` with
     ``z`` in ``[-1, 1]``, take Adam steps on :func:`smooth_robustness` through ``problem.step`` and
@@ -384,6 +386,11 @@ def gradient_falsify(
         bar.set_postfix(falsified=f"{history[-1]}/{b}")
         if len(history) > s.patience and history[-1] == history[-1 - s.patience]:
             break
+        if deadline is not None and time.monotonic() > deadline:  # budget.minutes
+            log.warning(
+                "%s: search stopped after %d steps at the evaluation's time budget", desc, len(history)
+            )
+            break
         with torch.no_grad():  # a gradient through hundreds of steps can overflow: no NaN into z
             if z.grad is not None:
                 z.grad.nan_to_num_(nan=0.0).clamp_(-1e15, 1e15)
@@ -424,6 +431,7 @@ class Arena:
         worst_case_samples: its uniform draws per step.
         gradient, best_response: their settings (``best_response`` needed only if it is run).
         generator: all the adversaries' randomness.
+        deadline: a ``time.monotonic()`` value at which the gradient search stops (``budget.minutes``).
     """
 
     problem: Problem
@@ -436,6 +444,7 @@ class Arena:
     best_response: BestResponseSettings | None = None
     generator: torch.Generator = dataclasses.field(default_factory=lambda: torch.Generator().manual_seed(0))
     progress: bool = False
+    deadline: float | None = None
 
     def attack(
         self, name: str, control: Policy, x0: torch.Tensor, learned: Attack | None = None, label=""
@@ -449,7 +458,16 @@ class Arena:
         if name == "gradient":
             with torch.enable_grad():
                 return gradient_falsify(
-                    p, control, x0, self.steps, self.gradient, self.generator, learned, desc, self.progress
+                    p,
+                    control,
+                    x0,
+                    self.steps,
+                    self.gradient,
+                    self.generator,
+                    learned,
+                    desc,
+                    self.progress,
+                    self.deadline,
                 )
         if name == "learned":
             disturbance = self.learned

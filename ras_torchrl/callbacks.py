@@ -13,11 +13,13 @@ logging and progress. :class:`~ras_torchrl.trainer.StageTrainer` calls the hooks
   not a terminal).
 - :class:`Convergence`: ends a stage whose score has stopped improving (``train.stop``), and says
   at the end whether a stage that ran to its budget had.
+- :class:`TimeLimit`: ends a stage at its allotment of ``budget.minutes`` (:mod:`ras_torchrl.budget`).
 """
 
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Callable
 
 import torch
@@ -87,7 +89,7 @@ class Evaluation(Callback):
         self.evaluator, self.interval = evaluator, int(interval)
 
     def on_update(self, trainer, losses: dict) -> None:
-        if trainer.updates % self.interval and trainer.updates < trainer.total:
+        if trainer.updates % self.interval and not trainer.last_update():
             return
         trainer.nets.eval()
         with torch.no_grad():
@@ -164,6 +166,8 @@ class Convergence(Callback):
             return
         if score > trainer.reference_score + self.tolerance:
             trainer.reference_score, trainer.improved_at = score, trainer.updates
+        if trainer.stop_reason is not None:  # e.g. its time is up (TimeLimit)
+            return
         if self.patience and trainer.updates - trainer.improved_at >= self.patience * self.interval:
             trainer.stop_reason = "patience"
             log.info(
@@ -180,15 +184,47 @@ class Convergence(Callback):
         trainer.converged = (
             trainer.stop_reason == "patience" or trainer.updates - trainer.improved_at >= window
         )
-        if not trainer.converged:
+        if trainer.converged:
+            return
+        if trainer.stop_reason == "time":
             log.warning(
-                "stage %s reached its budget of %d updates while its score was still improving (last "
-                "improvement at update %d): it has not converged; a larger algo.stages.%s.updates "
-                "(or algo.train.stop.patience) may give a better set",
+                "stage %s stopped at its share of budget.minutes after %d updates while its score was "
+                "still improving (last improvement at update %d): it has not converged; a larger "
+                "budget.minutes may give a better set",
                 trainer.stage,
-                trainer.total,
+                trainer.updates,
                 trainer.improved_at,
+            )
+            return
+        log.warning(
+            "stage %s reached its budget of %d updates while its score was still improving (last "
+            "improvement at update %d): it has not converged; a larger algo.stages.%s.updates "
+            "(or algo.train.stop.patience) may give a better set",
+            trainer.stage,
+            trainer.total,
+            trainer.improved_at,
+            trainer.stage,
+        )
+
+
+class TimeLimit(Callback):
+    """Ends the stage once this session of it has run ``seconds`` (its allotment of
+    ``budget.minutes``): ``trainer.stop_reason = "time"``, and the update it stops at is evaluated."""
+
+    def __init__(self, seconds: float):
+        self.seconds, self.start = float(seconds), None
+
+    def on_train_start(self, trainer) -> None:
+        self.start = time.perf_counter()
+
+    def on_update(self, trainer, losses: dict) -> None:
+        if trainer.stop_reason is None and time.perf_counter() - self.start >= self.seconds:
+            trainer.stop_reason = "time"
+            log.info(
+                "stage %s: stopped at update %d, at its %.0f s of budget.minutes",
                 trainer.stage,
+                trainer.updates,
+                self.seconds,
             )
 
 
@@ -226,15 +262,19 @@ class Progress(Callback):
         self.bar.close()
 
 
-def stage_callbacks(train: DictConfig, evaluator: Evaluator | None, logger, progress) -> CallbackList:
+def stage_callbacks(
+    train: DictConfig, evaluator: Evaluator | None, logger, progress, time_limit: float | None = None
+) -> CallbackList:
     """A stage's callbacks from ``algo.train``, in the order they run: logging (with a ``logger``),
-    evaluation and convergence (with an ``evaluator``), the last and best checkpoints, progress. So
-    a last checkpoint holds the evaluation of its update and its stop, the log line the best score
-    it may have set, and the final last checkpoint is written before the best one it may stand in
-    for."""
+    the time limit (with ``time_limit`` seconds), evaluation and convergence (with an
+    ``evaluator``), the last and best checkpoints, progress. So the update a time limit stops at is
+    evaluated, a last checkpoint holds the evaluation of its update and its stop, the log line the
+    best score it may have set, and the final last checkpoint is written before the best one it may
+    stand in for."""
     return CallbackList(
         [
             *([Logging(logger, train.log_interval)] if logger is not None else []),
+            *([TimeLimit(time_limit)] if time_limit is not None else []),
             *([Evaluation(evaluator, train.eval_interval)] if evaluator is not None else []),
             *(
                 [Convergence(train.stop.patience, train.stop.tolerance, train.eval_interval)]

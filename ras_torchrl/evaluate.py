@@ -144,6 +144,7 @@ def evaluate_claims(
     truth: Callable[[torch.Tensor], torch.Tensor] | None = None,
     plotted: int = 16,
     progress: bool = False,
+    deadline: float | None = None,
 ) -> tuple[dict, dict]:
     """Claim 2 (accuracy of ``{V > 0}``) and Claim 3 (success of ``pi_RAS`` vs RA), PROBLEMS.md.
 
@@ -152,6 +153,10 @@ def evaluate_claims(
     adversary's name as suffix, e.g. ``ras_accuracy_gradient``, and under all of them together
     the suffix ``_strongest`` (a start succeeds only if it succeeds against every adversary run,
     the learned one included). ``pi_RAS`` and the RA policy meet each adversary under the same rule.
+
+    ``deadline`` (a ``time.monotonic()`` value, ``budget.minutes``): no adversary starts after it
+    (those skipped are listed in ``eval_skipped_adversaries`` and left out of ``_strongest``), and
+    the gradient search stops there.
 
     ``truth`` (the exact RAS set, e.g. the grid's on 2-D problems) adds the validation figures:
     ``grid_overclaim_share`` (learned-RAS starts outside the true set), ``grid_overclaim_falsified*``
@@ -192,6 +197,7 @@ def evaluate_claims(
         best_response,
         gen,
         progress,
+        deadline,
     )
     policies = {"ras": (pi_ras, torch.cat((x_in, x_out)))}
     if ra_nets is not None:
@@ -201,12 +207,20 @@ def evaluate_claims(
     seconds = dict.fromkeys(names, 0.0)
     for key, (control, x0) in policies.items():
         for name in names:
+            if name != "learned" and deadline is not None and time.monotonic() > deadline:
+                continue  # out of time (budget.minutes): skipped, for both policies below
             start = time.perf_counter()
             attacks[key][name] = arena.attack(
                 name, control, x0, attacks[key].get("learned"), f"pi_{key.upper()}"
             )
             seconds[name] += time.perf_counter() - start
-    out.update({f"eval_seconds_{name}": t for name, t in seconds.items()})
+    skipped = [name for name in names if not all(name in attacks[key] for key in policies)]
+    if skipped:
+        log.warning("eval: out of its time budget, adversaries %s skipped", skipped)
+        names = tuple(name for name in names if name not in skipped)
+        attacks = {key: {name: attacks[key][name] for name in names} for key in policies}
+        out.update(eval_adversaries=list(names), eval_skipped_adversaries=skipped)
+    out.update({f"eval_seconds_{name}": seconds[name] for name in names})
     counterexamples = {"steps": steps, "adversaries": list(names)}
     pred = torch.arange(n_in + n_out, device=device) < n_in
     in_truth = None if truth is None else truth(policies["ras"][1]).to(device)

@@ -18,6 +18,7 @@ from omegaconf import DictConfig, OmegaConf
 from envs import Problem
 
 from .adversaries import BestResponseSettings, GradientSettings, check_adversaries
+from .budget import TimeBudget
 from .checkpoint import (
     CheckpointError,
     load_checkpoint,
@@ -79,6 +80,7 @@ def validate(cfg: DictConfig) -> None:
         )
     if not algo.reach_scale > 0:
         raise ValueError(f"algo.reach_scale must be > 0, got {algo.reach_scale}")
+    TimeBudget(cfg.budget.minutes, cfg.budget.shares, PLANS[cfg.stage])  # its own checks
     stop = algo.train.stop
     if stop.patience is not None and (isinstance(stop.patience, bool) or stop.patience < 1):
         raise ValueError(f"algo.train.stop.patience must be >= 1 or null, got {stop.patience}")
@@ -252,7 +254,8 @@ class Pipeline:
         write_json(self.metrics_path, self.metrics)
 
     # ----------------------------------------------------------------- stages
-    def train_stage(self, stage: str, logger) -> None:
+    def train_stage(self, stage: str, logger, time_limit: float | None = None) -> None:
+        """Train ``stage`` (for at most ``time_limit`` seconds, :mod:`ras_torchrl.budget`)."""
         h_nets = h_value = None
         provenance = {}
         if stage == "V":
@@ -283,6 +286,7 @@ class Pipeline:
             resume=self.cfg.resume,
             provenance=provenance,
             progress=self.cfg.progress_bar,
+            time_limit=time_limit,
         )
         best = trainer.train()
         self.save_metrics(
@@ -297,9 +301,10 @@ class Pipeline:
             }
         )
 
-    def evaluate(self) -> None:
+    def evaluate(self, time_limit: float | None = None) -> None:
         """Claims 2 and 3 under every adversary (``eval.*``), then ``metrics.json``,
-        ``counterexamples.pt``, ``values.npz`` (2-D), ``sets.png`` and ``report.md``."""
+        ``counterexamples.pt``, ``values.npz`` (2-D), ``sets.png`` and ``report.md``; with a
+        ``time_limit`` (seconds), no adversary starts after it and the falsifier stops there."""
         validate_eval(self.cfg.eval)
         for stage in NEEDS["eval"]:  # before any work
             self._load(stage, "stage eval", only_check=True)
@@ -315,6 +320,7 @@ class Pipeline:
             log.warning("no RA baseline, Claim 3 figures skipped: %s", exc)
             ra_nets = None
         e = self.cfg.eval
+        deadline = None if time_limit is None else time.monotonic() + time_limit
         with torch.no_grad():
             start = time.perf_counter()
             log.info(
@@ -343,6 +349,7 @@ class Pipeline:
                 truth=self.grid_ras_set(),
                 plotted=e.plot_counterexamples,
                 progress=self.cfg.progress_bar,
+                deadline=deadline,
             )
             log.info("eval: claims done in %.1f s", time.perf_counter() - start)
             torch.save(counterexamples, self.run_dir / "counterexamples.pt")
@@ -443,12 +450,20 @@ class Pipeline:
         with make_logger(
             self.cfg.logger, self.run_dir, exp_name, hparams, resume=self.cfg.resume, **(identity or {})
         ) as logger:
+            budget = TimeBudget(self.cfg.budget.minutes, self.cfg.budget.shares, PLANS[self.cfg.stage])
+            if budget.minutes is not None:
+                self.reference()  # the grid reference counts against the budget, before any allotment
             for stage in PLANS[self.cfg.stage]:
+                seconds = budget.allot(stage)
+                if seconds is not None:
+                    self.save_metrics(budget.metrics())
                 if stage == "eval":
-                    self.evaluate()
+                    self.evaluate(seconds)
                 elif stage == "export":
                     self.export()
                 else:
-                    self.train_stage(stage, logger)
+                    self.train_stage(stage, logger, seconds)
+            if budget.minutes is not None:
+                self.save_metrics({"budget_seconds_used": budget.used()})
             logger.log_results(self.run_dir, self.problem, self.metrics)
         return self.metrics

@@ -178,6 +178,23 @@ def stage_stop_lines(metrics: dict) -> list[str]:
             )
         elif reason == "budget":
             lines.append(f"- stage {s}: ran its budget of {n} updates; its score had levelled off.")
+        elif reason == "time":
+            seconds = metrics.get(f"budget_seconds_{s}", float("nan"))
+            state = (
+                "**not converged**: its score was still improving "
+                "(a larger `budget.minutes` may give a better set)"
+                if converged is False
+                else "its score had levelled off"
+            )
+            lines.append(
+                f"- stage {s}: stopped at update {n}, at its {seconds:.0f} s of `budget.minutes`; {state}."
+            )
+    if "budget_minutes" in metrics:
+        skipped = metrics.get("eval_skipped_adversaries")
+        lines.append(
+            f"- `budget.minutes={metrics['budget_minutes']:g}`"
+            + (f"; the evaluation had no time left for {', '.join(skipped)}." if skipped else ".")
+        )
     return [*lines, ""] if lines else []
 
 

@@ -60,6 +60,8 @@ class StageTrainer:
         resume: continue from ``{stage}_last.pt`` if it exists.
         provenance: plain data stored in the checkpoints (e.g. the stage-H checkpoint of stage V).
         progress: the ``progress_bar`` setting (``auto``: a bar on a terminal only).
+        time_limit: seconds this session of the stage may train (its allotment of ``budget.minutes``,
+            :mod:`ras_torchrl.budget`); ``None``: no limit.
     """
 
     def __init__(
@@ -77,6 +79,7 @@ class StageTrainer:
         resume: bool = False,
         provenance: dict | None = None,
         progress="auto",
+        time_limit: float | None = None,
     ):
         self.problem, self.stage, self.cfg = problem, stage, cfg
         self.run_dir, self.device = Path(run_dir), torch.device(device)
@@ -103,7 +106,7 @@ class StageTrainer:
         )
         self.policy = make_exploration_policy(self.env, self.nets.control, self.nets.disturbance, col.sigma)
         self.buffer = make_replay_buffer(cfg.replay_buffer.size, self.stage_cfg.batch_size, self.device)
-        self.callbacks = stage_callbacks(cfg.train, evaluator, logger, progress)
+        self.callbacks = stage_callbacks(cfg.train, evaluator, logger, progress, time_limit)
         self.updates, self.frames, self.train_seconds = 0, 0, 0.0
         self.best_score, self.done = -float("inf"), False
         #: the stop rule's state (:class:`~ras_torchrl.callbacks.Convergence`)
@@ -134,6 +137,11 @@ class StageTrainer:
         ):
             log.info("stage %s already trained (%d updates, %s)", self.stage, self.updates, self.stop_reason)
             self.done = True
+            return self.best_metrics
+        if self.done and self.stop_reason == "time":  # it ended at its share of budget.minutes
+            log.info(
+                "stage %s already trained (%d updates, stopped by budget.minutes)", self.stage, self.updates
+            )
             return self.best_metrics
         if not self.done and self.stop_reason == "patience" and not self._still_done():
             self.stop_reason = None  # stopped by patience, killed before the end: a larger patience goes on
@@ -167,6 +175,10 @@ class StageTrainer:
         self.done = True
         self.callbacks.on_train_end(self)
         return self.best_metrics
+
+    def last_update(self) -> bool:
+        """Whether the update just made is the stage's last (its budget of updates, or its time)."""
+        return self.updates >= self.total or self.stop_reason == "time"
 
     def _still_done(self) -> bool:
         """A stage stopped by ``train.stop.patience`` stays stopped unless the patience is now
