@@ -44,17 +44,20 @@ collector:
   sigma: 0.1                 # exploration noise, fraction of each box's half-width
 replay_buffer:
   size: 500000               # transitions held (uniform replay, TorchRL's TensorDictReplayBuffer)
-# per stage: gradient updates, batch size, soft-update rate of the target networks, episode length,
-# the fraction of resets drawn inside the target set T, this stage's network (null: algo.network's
-# key; e.g. stages.V.network.asinh_scale=0.01 for stage V's critic only), and the discount
-# (null: algo.gamma; the sets {H >= 0}, {V > 0} do not depend on it, but a reach value
-# gamma^t g(x_t) must stay above the critic's noise for slow reaches)
+# per stage: the cap on its gradient updates (train.stop ends it earlier once it has converged),
+# the discount (null: algo.gamma), batch size, soft-update rate of the target networks, episode
+# length, the fraction of resets drawn inside the target set T, and this stage's network (null:
+# algo.network's key; e.g. stages.V.network.asinh_scale=0.01 for stage V's critic only).
+# The sets {H >= 0}, {V > 0} do not depend on the discount, but a reach after t steps is worth
+# gamma^t g(x_t) in V and RA, which must stay above the critic's noise: 0.98 keeps a 100-step reach
+# at 0.13 of its margin and a 200-step one at 0.018 (0.95: 0.006 and 3.5e-5). A larger tau moves
+# values along the trajectories faster (one step of the backup per about 1/tau updates)
 stages:
   H:
-    updates: 6000
+    updates: 12000
     gamma: null
     batch_size: 1024
-    tau: 0.005
+    tau: 0.02
     # short episodes keep the states near the reset distribution (half in T), where the kernel
     # is decided; longer ones drift where the policies go (README, "Episode length of stage H").
     # V needs its policy's states: 50.
@@ -62,18 +65,18 @@ stages:
     target_fraction: 0.5
     network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null}
   V:
-    updates: 6000
-    gamma: null
+    updates: 20000
+    gamma: 0.98
     batch_size: 1024
-    tau: 0.005
+    tau: 0.05
     episode_steps: 50
     target_fraction: 0.1
     network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null}
   RA:
-    updates: 6000
-    gamma: null
+    updates: 20000
+    gamma: 0.98
     batch_size: 1024
-    tau: 0.005
+    tau: 0.05
     episode_steps: 50
     target_fraction: 0.1
     network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null}
@@ -84,10 +87,11 @@ train:
   # a stage that stops when it is done: after `patience` evaluations whose score beat the score of
   # the last improvement by no more than `tolerance`, it ends before stages.<S>.updates (the cap).
   # null: every stage runs to its cap. Either way metrics.json says why each stage ended
-  # (stop_<S>: patience | budget) and whether it had converged (converged_<S>: false for a stage
-  # that reached its cap still improving in its last `patience` evaluations, or 3), with a warning
+  # (stop_<S>: patience | budget | time) and whether it had converged (converged_<S>: false for a
+  # stage that reached its cap still improving in its last `patience` evaluations, or 3), with a
+  # warning
   stop:
-    patience: null
+    patience: 3
     tolerance: 0.005
   # resume=true continues as the same run: the replay buffer (TorchRL's dumps) and the collector's
   # state (its state_dict and the envs' current states) are saved with every last checkpoint

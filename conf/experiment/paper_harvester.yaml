@@ -28,8 +28,9 @@ algo:
     size: 40000
   stages:
     H: {updates: 500000, batch_size: 512, tau: 0.005, episode_steps: 500, target_fraction: 0.0}
-    V: {updates: 500000, batch_size: 256, tau: 0.005, episode_steps: 100, target_fraction: 0.0}
-    RA: {updates: 500000, batch_size: 256, tau: 0.005, episode_steps: 100, target_fraction: 0.0}
+    V: {updates: 500000, gamma: 0.95, batch_size: 256, tau: 0.005, episode_steps: 100, target_fraction: 0.0}
+    RA: {updates: 500000, gamma: 0.95, batch_size: 256, tau: 0.005, episode_steps: 100, target_fraction: 0.0}
   train:
+    stop: {patience: null}  # the paper trains for a fixed number of steps
     eval_interval: 10000
     checkpoint_interval: 5000

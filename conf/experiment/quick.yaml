@@ -16,6 +16,7 @@ algo:
     V: {updates: 300, batch_size: 256}
     RA: {updates: 300, batch_size: 256}
   train:
+    stop: {patience: null}  # every stage runs its updates: a smoke test of the whole loop
     eval_interval: 100
     checkpoint_interval: 100
 eval:

@@ -5,11 +5,13 @@
 # and a plain value for the actors.
 # Measurements: docs/results/double_integrator.md; the asinh critic: docs/ablations.md.
 algo:
+  # measured with a fixed budget of updates, before the stop rule (algo.train.stop) was on
+  train: {stop: {patience: null}}
   reach_margin_form: false
   network:
     actor_hidden: [64, 64]
     critic_hidden: [128, 128, 128]
   stages:
-    H: {updates: 6000, tau: 0.02}
-    V: {updates: 12000, tau: 0.05, network: {asinh_scale: 0.01}}
-    RA: {updates: 5000, tau: 0.05}
+    H: {updates: 6000}
+    V: {updates: 12000, gamma: 0.95, network: {asinh_scale: 0.01}}
+    RA: {updates: 5000, gamma: 0.95}

@@ -4,8 +4,10 @@
 # slower machines.
 # Measurements: docs/results/vtol.md.
 algo:
+  # measured with a fixed budget of updates, before the stop rule (algo.train.stop) was on
+  train: {stop: {patience: null}}
   reach_margin_form: false
   stages:
     H: {updates: 10000, tau: 0.01}
-    V: {updates: 80000, tau: 0.02}
-    RA: {updates: 6000, tau: 0.02}
+    V: {updates: 80000, gamma: 0.95, tau: 0.02}
+    RA: {updates: 6000, gamma: 0.95, tau: 0.02}
