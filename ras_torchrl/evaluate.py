@@ -1,8 +1,9 @@
 """Set quality and the paper's claims for learned stages (paper Sec. V-C, PROBLEMS.md protocols).
 
 - :class:`SetEvaluator`: per-stage score used while training (and to pick the best checkpoint):
-  IoU with the tabular sets on 2-D problems, otherwise the net verified fraction of the predicted
-  set against batched rollouts (states it claims correctly minus states it claims wrongly).
+  on 2-D and 3-D problems the IoU with the tabular sets times the precision of the set's claims
+  under rollouts of its policy, otherwise the net verified fraction of the predicted set against
+  batched rollouts (states it claims correctly minus states it claims wrongly).
 - :func:`evaluate_claims`: Claim 2 (set accuracy of ``{V > 0}``) and Claim 3 (RAS success of
   ``pi_RAS`` vs the RA policy), under the learned disturbance, under the stronger adversaries of
   :mod:`ras_torchrl.adversaries`, and under all of them at once (:func:`strongest`); with the
@@ -53,13 +54,19 @@ def net_verified_fraction(pred: torch.Tensor, outcome: torch.Tensor) -> float:
 class SetEvaluator:
     """Score of a stage's learned set while training.
 
+    Without a grid: the net verified fraction of uniform starts (rollouts; :func:`net_verified_fraction`).
+    With a grid (2-D and 3-D problems): the IoU of the learned set with the grid's, times the
+    precision of its claims, the share of starts drawn inside the learned set from which the
+    stage's policy keeps the claim (stays in ``T ∩ C``, does the RAS task, reaches ``T``): a set
+    that matches the grid while its policy fails from its states scores low.
+
     Args:
         problem: the game.
         stage: ``"H"``, ``"V"`` or ``"RA"``.
         hg_threshold: kernel threshold of ``H_g`` (stages H and V).
-        reference: a tabular solution (2-D problems): the score is the IoU with its set.
+        reference: a tabular solution (2-D and 3-D problems).
         h_nets: stage V: the stage-H networks (for ``pi_RAS``).
-        n_states, steps: rollout sample size and horizon when there is no reference.
+        n_states, steps: rollout sample size and horizon.
     """
 
     def __init__(
@@ -83,8 +90,23 @@ class SetEvaluator:
             return transform_hg(w, self.problem.target_margin(x), self.hg_threshold) > 0
         return w > 0
 
+    def outcome(self, nets: StageNetworks, x0: torch.Tensor) -> torch.Tensor:
+        """Whether the stage's policy keeps the stage's claim from each start ``x0``, against the
+        learned disturbance: H stays in ``T ∩ C`` every step, V (``pi_RAS``) does the RAS task,
+        RA reaches ``T`` safely."""
+        p = self.problem
+        control = nets.control_policy
+        if self.stage == "V":
+            control = SwitchingPolicy(p, self.h_nets, nets, self.hg_threshold)
+        states = rollout(p, x0, control, nets.disturbance_policy, self.steps)
+        if self.stage == "H":
+            return ras_task_success(p, states, min_stay=self.steps + 1)
+        return (ras_task_success if self.stage == "V" else reached_target)(p, states)
+
     def __call__(self, nets: StageNetworks) -> dict:
         name = {"H": "as", "V": "ras", "RA": "ra"}[self.stage]
+        gen = torch.Generator().manual_seed(self.seed)
+        p, device = self.problem, nets_device(nets)
         if self.reference is not None:
             nodes = self.reference.grid.points()
             pred = self.predicted(nets, nodes)
@@ -92,26 +114,21 @@ class SetEvaluator:
                 self.stage
             ]
             iou = float((pred & true).sum() / (pred | true).sum().clamp(min=1))
+            claimed = lambda x: self.predicted(nets, x)  # noqa: E731
+            x0 = sample_where(p, claimed, self.n_states, gen, device, what=f"the learned {name.upper()} set")
+            precision = float(self.outcome(nets, x0).float().mean()) if len(x0) else 0.0
             return {
-                "score": iou,
+                "score": iou * precision,
                 f"{name}_iou_vs_grid": iou,
+                f"{name}_precision": precision,
                 f"{name}_volume": self.reference.grid.volume(pred),
             }
-        gen = torch.Generator().manual_seed(self.seed)
-        p = self.problem
         if self.stage == "H":
             x0 = sample_where(p, lambda x: p.target_margin(x) > 0, self.n_states, gen, what="T")
         else:
             x0 = p.sample(self.n_states, generator=gen)
-        x0 = x0.to(nets_device(nets))
-        control = nets.control_policy
-        if self.stage == "V":
-            control = SwitchingPolicy(p, self.h_nets, nets, self.hg_threshold)
-        states = rollout(p, x0, control, nets.disturbance_policy, self.steps)
-        if self.stage == "H":  # stay in T ∩ C at every step
-            outcome = ras_task_success(p, states, min_stay=self.steps + 1)
-        else:
-            outcome = (ras_task_success if self.stage == "V" else reached_target)(p, states)
+        x0 = x0.to(device)
+        outcome = self.outcome(nets, x0)
         pred = self.predicted(nets, x0)
         return {
             "score": net_verified_fraction(pred, outcome),

@@ -224,3 +224,35 @@ def test_report_has_the_adversary_table_curves_and_counterexamples(tmp_path):
     assert "curves.png" in text and "counterexamples.png" in text and "0.250 of the starts" in text
     for png in ("curves.png", "counterexamples.png"):
         assert (tmp_path / png).stat().st_size > 5_000
+
+
+class GridRA(nn.Module):
+    """Stage-RA networks that claim exactly the grid's RA set, with a constant control and no
+    disturbance (what :class:`~ras_torchrl.evaluate.SetEvaluator` reads of a stage's networks)."""
+
+    def __init__(self, ref, u: float):
+        super().__init__()
+        self.ref, self.u = ref, u
+        self.anchor = nn.Parameter(torch.zeros(1))  # the networks' device
+
+    def value(self):
+        return lambda x: policies.value_at(self.ref, "V_RA", x)[..., None]
+
+    def control_policy(self, x):
+        return torch.full((*x.shape[:-1], 1), self.u)
+
+    def disturbance_policy(self, x):
+        return torch.zeros(*x.shape[:-1], 1)
+
+
+def test_a_grid_score_counts_only_the_claims_the_policy_keeps():
+    """With a grid, a stage's score is its IoU times the share of its claimed starts whose policy
+    keeps the claim: the grid's own RA set scores 1 only with a policy that reaches T from it."""
+    from ras_torchrl.evaluate import SetEvaluator
+
+    ref = solve(DI, resolution=101, control_points=7, disturbance_points=5, tolerance=1e-4)
+    for u in (3.0, -3.0):  # full thrust one way: T is reached from the starts on one side only
+        m = SetEvaluator(DI, "RA", 0.0, ref, n_states=400, steps=100)(GridRA(ref, u))
+        assert m["ra_iou_vs_grid"] > 0.99  # the set is the grid's (interpolated between nodes)
+        assert 0.05 < m["ra_precision"] < 0.95
+        assert m["score"] == pytest.approx(m["ra_iou_vs_grid"] * m["ra_precision"])
