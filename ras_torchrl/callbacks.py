@@ -150,15 +150,17 @@ class Convergence(Callback):
     """A stage that stops when it is done (``algo.train.stop``).
 
     An evaluation improves on the stage when its score beats the score of the last improvement by
-    more than ``tolerance``. After ``patience`` evaluations without one the stage ends
-    (``trainer.stop_reason = "patience"``); ``patience=None`` runs it to its budget of updates. At
+    more than ``tolerance``. After ``patience`` evaluations without one, and ``min_updates``
+    updates, the stage ends (``trainer.stop_reason = "patience"``); ``patience=None`` runs it to its
+    budget of updates. At
     the end, a stage is converged if it stopped that way, or if its last improvement is at least
     ``patience`` (else 3) evaluations old; one that reached its budget still improving gets a
     warning (``trainer.converged = False``).
     """
 
-    def __init__(self, patience: int | None, tolerance: float, interval: int):
+    def __init__(self, patience: int | None, tolerance: float, interval: int, min_updates: int = 0):
         self.patience, self.tolerance, self.interval = patience, float(tolerance), int(interval)
+        self.min_updates = int(min_updates)
 
     def on_evaluate(self, trainer, metrics: dict) -> None:
         score = metrics.get("score")
@@ -168,7 +170,11 @@ class Convergence(Callback):
             trainer.reference_score, trainer.improved_at = score, trainer.updates
         if trainer.stop_reason is not None:  # e.g. its time is up (TimeLimit)
             return
-        if self.patience and trainer.updates - trainer.improved_at >= self.patience * self.interval:
+        if (
+            self.patience
+            and trainer.updates >= self.min_updates
+            and trainer.updates - trainer.improved_at >= self.patience * self.interval
+        ):
             trainer.stop_reason = "patience"
             log.info(
                 "stage %s: stopped at update %d: no improvement above %.3g in its last %d evaluations",
@@ -277,7 +283,11 @@ def stage_callbacks(
             *([TimeLimit(time_limit)] if time_limit is not None else []),
             *([Evaluation(evaluator, train.eval_interval)] if evaluator is not None else []),
             *(
-                [Convergence(train.stop.patience, train.stop.tolerance, train.eval_interval)]
+                [
+                    Convergence(
+                        train.stop.patience, train.stop.tolerance, train.eval_interval, train.stop.min_updates
+                    )
+                ]
                 if evaluator
                 else []
             ),

@@ -86,6 +86,8 @@ def validate(cfg: DictConfig) -> None:
         raise ValueError(f"algo.train.stop.patience must be >= 1 or null, got {stop.patience}")
     if not stop.tolerance >= 0:
         raise ValueError(f"algo.train.stop.tolerance must be >= 0, got {stop.tolerance}")
+    if stop.min_updates < 0:
+        raise ValueError(f"algo.train.stop.min_updates must be >= 0, got {stop.min_updates}")
     for key in ("num_envs", "frames_per_batch", "updates_per_batch"):
         if algo.collector[key] < 1:
             raise ValueError(f"algo.collector.{key} must be >= 1, got {algo.collector[key]}")

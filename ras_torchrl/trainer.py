@@ -183,10 +183,11 @@ class StageTrainer:
     def _still_done(self) -> bool:
         """A stage stopped by ``train.stop.patience`` stays stopped unless the patience is now
         larger (or off)."""
-        patience = self.cfg.train.stop.patience
+        stop = self.cfg.train.stop
         return (
-            patience is not None
-            and self.updates - self.improved_at >= patience * self.cfg.train.eval_interval
+            stop.patience is not None
+            and self.updates >= stop.min_updates
+            and self.updates - self.improved_at >= stop.patience * self.cfg.train.eval_interval
         )
 
     def rate(self) -> float:

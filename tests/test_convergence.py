@@ -12,13 +12,13 @@ CONF = Path(__file__).resolve().parents[1] / "conf"
 DI = get_problem("double_integrator")
 
 
-def algo(updates: int, patience):
+def algo(updates: int, patience, min_updates: int = 0):
     cfg = OmegaConf.load(CONF / "algo" / "ddpg.yaml")
     cfg.network.actor_hidden, cfg.network.critic_hidden = [16], [32]
     cfg.collector.update(num_envs=8, frames_per_batch=64, updates_per_batch=4, init_random_frames=128)
     cfg.stages.H.update(updates=updates, batch_size=32, episode_steps=6)
     cfg.train.update(eval_interval=4, checkpoint_interval=8)
-    cfg.train.stop.update(patience=patience, tolerance=0.01)
+    cfg.train.stop.update(patience=patience, tolerance=0.01, min_updates=min_updates)
     return cfg
 
 
@@ -61,3 +61,12 @@ def test_a_stage_at_its_budget_still_improving_is_flagged(tmp_path, caplog):
     plateau = StageTrainer(DI, "H", algo(24, patience=None), tmp_path / "b", evaluator=flat)
     plateau.train()
     assert plateau.stop_reason == "budget" and plateau.converged is True
+
+
+def test_no_stop_before_min_updates(tmp_path):
+    """Early scores swing while the policies settle: the rule does not end a stage before
+    ``min_updates``, however long it has not improved."""
+    evaluator, _ = scripted([0.5, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.1, 0.6, 0.6])
+    trainer = StageTrainer(DI, "H", algo(400, patience=2, min_updates=40), tmp_path, evaluator=evaluator)
+    trainer.train()
+    assert trainer.stop_reason == "patience" and trainer.updates == 48  # improved at 40, then 2 evaluations

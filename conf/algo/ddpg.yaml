@@ -85,7 +85,8 @@ train:
   eval_interval: 1000
   checkpoint_interval: 500
   # a stage that stops when it is done: after `patience` evaluations whose score beat the score of
-  # the last improvement by no more than `tolerance`, it ends before stages.<S>.updates (the cap).
+  # the last improvement by no more than `tolerance`, and at least `min_updates` updates (early
+  # scores swing while the policies settle), it ends before stages.<S>.updates (the cap).
   # null: every stage runs to its cap. Either way metrics.json says why each stage ended
   # (stop_<S>: patience | budget | time) and whether it had converged (converged_<S>: false for a
   # stage that reached its cap still improving in its last `patience` evaluations, or 3), with a
@@ -93,6 +94,7 @@ train:
   stop:
     patience: 3
     tolerance: 0.005
+    min_updates: 6000
   # resume=true continues as the same run: the replay buffer (TorchRL's dumps) and the collector's
   # state (its state_dict and the envs' current states) are saved with every last checkpoint
   # (README, "Run directory": the cost); false: the buffer is refilled on resume
