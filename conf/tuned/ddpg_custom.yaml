@@ -1,3 +1,4 @@
 # @package _global_
-# env=custom: no per-problem defaults (a user problem brings its own budget as overrides, e.g.
-# algo.stages.H.updates=...)
+# env=custom: no per-problem settings. A user problem runs conf/algo/ddpg.yaml's defaults, whose
+# stages stop once their score has converged (algo.train.stop); override any key on the command
+# line, or bound the whole run with budget.minutes=N
