@@ -152,10 +152,9 @@ class Convergence(Callback):
     An evaluation improves on the stage when its score beats the score of the last improvement by
     more than ``tolerance``. After ``patience`` evaluations without one, and ``min_updates``
     updates, the stage ends (``trainer.stop_reason = "patience"``); ``patience=None`` runs it to its
-    budget of updates. At
-    the end, a stage is converged if it stopped that way, or if its last improvement is at least
-    ``patience`` (else 3) evaluations old; one that reached its budget still improving gets a
-    warning (``trainer.converged = False``).
+    budget of updates. At the end, a stage is converged if it stopped that way, or if its last
+    improvement is at least ``patience`` (else 3) evaluations old; one that reached its budget (or
+    its time, ``"time"``) still improving gets a warning (``trainer.converged = False``).
     """
 
     def __init__(self, patience: int | None, tolerance: float, interval: int, min_updates: int = 0):
