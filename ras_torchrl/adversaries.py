@@ -338,11 +338,10 @@ def gradient_falsify(
     (a falsified one costs nothing more). The search ends when every start is falsified, when
     ``settings.patience`` steps in a row falsified none, or at ``settings.iterations``: a policy
     that fails easily is done in a few steps, a robust one is searched until the count stops
-    growing. ``first`` (the learned
-    adversary's attack) is restart 0 and its failures need no search. Each start's failing (else
-    least robust) sequence is then re-rolled over all ``steps``; that rollout is the result, so
-    every failure is a real counterexample. The result's ``history``: the starts falsified after
-    each step."""
+    growing. ``first`` (the learned adversary's attack) is restart 0 and its failures need no
+    search. Each start's failing (else least robust) sequence is then re-rolled over all
+    ``steps``; that rollout is the result, so every failure is a real counterexample. The result's
+    ``history``: the starts falsified after each step."""
     s, device = settings, x0.device
     b, m = len(x0), problem.disturbance_dim
     horizon = min(s.horizon or steps, steps)
@@ -360,10 +359,12 @@ def gradient_falsify(
     failed = torch.zeros(b, dtype=torch.bool, device=device) if first is None else ~first.success
     chunk_size = max(1, s.batch // s.restarts)
     history: list[int] = []
+    stopped = f"cap of {s.iterations} reached"  #: why the search ended, for the log
     bar = progress_bar(progress, total=s.iterations, desc=desc, leave=False)
     for _ in range(s.iterations):
         active = (~failed).nonzero().squeeze(1)
         if not len(active):
+            stopped = "every start falsified"
             break
         adam.zero_grad(set_to_none=True)
         for idx in active.split(chunk_size):
@@ -385,11 +386,11 @@ def gradient_falsify(
         bar.update(1)
         bar.set_postfix(falsified=f"{history[-1]}/{b}")
         if len(history) > s.patience and history[-1] == history[-1 - s.patience]:
+            stopped = f"none newly falsified in the last {s.patience}"
             break
         if deadline is not None and time.monotonic() > deadline:  # budget.minutes
-            log.warning(
-                "%s: search stopped after %d steps at the evaluation's time budget", desc, len(history)
-            )
+            stopped = "the evaluation's time budget reached"
+            log.warning("%s: search stopped after %d steps: %s", desc, len(history), stopped)
             break
         with torch.no_grad():  # a gradient through hundreds of steps can overflow: no NaN into z
             if z.grad is not None:
@@ -409,11 +410,7 @@ def gradient_falsify(
         int((~attack.success).sum()),
         b,
         len(history),
-        "every start falsified"
-        if history and history[-1] == b
-        else f"cap of {s.iterations} reached"
-        if len(history) == s.iterations
-        else f"none newly falsified in the last {s.patience}",
+        stopped,
     )
     return attack
 

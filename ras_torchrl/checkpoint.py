@@ -131,8 +131,9 @@ class StageCheckpoint:
     collector_state: dict | None = None
     in_flight: dict | None = None
     batch_updates: int = 0  #: updates done on the collector's latest batch
-    #: :class:`~ras_torchrl.callbacks.Convergence`: why the stage ended (``"patience"``, ``"budget"``;
-    #: ``None`` while it runs), whether it had converged, and its last improvement (update, score)
+    #: :class:`~ras_torchrl.callbacks.Convergence`: why the stage ended (``"patience"``, ``"budget"``,
+    #: ``"time"``; ``None`` while it runs), whether it had converged, and its last improvement
+    #: (update, score)
     stop_reason: str | None = None
     converged: bool | None = None
     improved_at: int = 0

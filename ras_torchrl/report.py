@@ -103,7 +103,7 @@ def curves_figure(run_dirs, path: Path) -> bool:
             label += f", {f.parents[3].name}"
         ax.plot(steps, values, marker=".", label=label)
     return save_curves(
-        fig, ax, "gradient updates", "score (IoU with the grid, or net verified fraction)", path
+        fig, ax, "gradient updates", "score (IoU with the grid x precision, or net verified fraction)", path
     )
 
 
