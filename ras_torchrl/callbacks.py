@@ -121,7 +121,7 @@ class LastCheckpoint(Callback):
         self.interval = int(interval)
 
     def on_update(self, trainer, losses: dict) -> None:
-        if trainer.updates < trainer.total and trainer.updates % self.interval == 0:
+        if not trainer.last_update() and trainer.updates % self.interval == 0:
             trainer.save("last")
 
     def on_train_end(self, trainer) -> None:
