@@ -7,6 +7,9 @@
 # Later entries win: this file beats env/, algo/ and logger/; tuned/ beats this file; experiment/
 # beats everything (tests/test_config.py checks that every preset's values arrive).
 defaults:
+  # the keys' types (ras_torchrl/config.py): a value of the wrong type, or a key that does not
+  # exist, is refused by name before the run starts
+  - run_schema
   - env: double_integrator
   - algo: ddpg
   # the grid solver's settings, used as ground truth for 2-D problems (eval.grid)

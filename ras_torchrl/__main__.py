@@ -15,7 +15,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 import envs
 
-from . import progress
+from .config import validate  # also registers the config's schema (conf/*.yaml's defaults lists)
 from .sweep import job_identity  # also registers the ras_sweep_subdir resolver (hydra.sweep.subdir)
 
 log = logging.getLogger("ras_torchrl")
@@ -31,7 +31,7 @@ def resolve_slice(cfg: DictConfig, problem: envs.Problem) -> None:
     if plane is None:
         return
     n, dims = problem.state_dim, list(plane.dims)
-    if len(dims) != 2 or len(set(dims)) != 2 or not all(isinstance(i, int) and 0 <= i < n for i in dims):
+    if len(dims) != 2 or len(set(dims)) != 2 or not all(0 <= i < n for i in dims):
         raise ValueError(f"env.slice.dims must be two distinct state indices in [0, {n}), got {dims}")
     if plane.point is None:
         low, high = problem.sample_bounds
@@ -71,12 +71,8 @@ def main(cfg: DictConfig) -> float | None:
     the stage's best set-quality score; ``None`` for ``algo=tabular`` and ``stage=export``)."""
     run_dir = Path(HydraConfig.get().runtime.output_dir)
     check_preset(cfg)
-    progress.check(cfg.progress_bar)
+    validate(cfg)  # the one pass, before any work
     if cfg.get("threads") is not None:
-        if isinstance(cfg.threads, bool) or not isinstance(cfg.threads, int) or cfg.threads < 1:
-            raise ValueError(
-                f"threads must be a positive integer or null (torch's default), got {cfg.threads!r}"
-            )
         torch.set_num_threads(cfg.threads)
     # a registered problem, or env.problem=<module>:<Class> (env=custom), checked before any work
     problem = envs.problem_from_config(
@@ -92,7 +88,7 @@ def main(cfg: DictConfig) -> float | None:
     elif cfg.algo.name == "ddpg":
         from ras_torchrl.pipeline import Pipeline, objective
 
-        pipeline = Pipeline(cfg, problem, run_dir)  # checks the config and the run directory first
+        pipeline = Pipeline(cfg, problem, run_dir)  # checks the run directory first
         save_config(cfg, run_dir)
         result = objective(cfg.stage, pipeline.run(job_identity(cfg)))
     else:

@@ -254,9 +254,10 @@ def train_best_response(
 
 
 # ----------------------------------------------------------------- gradient falsification
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass
 class GradientSettings:
-    """``eval.gradient`` (conf/config.yaml): a search that runs until it stops finding failures."""
+    """``eval.gradient`` (conf/config.yaml, whose schema this is): a search that runs until it stops
+    finding failures."""
 
     iterations: int = 60  #: cap on the Adam steps of one attack
     patience: int = 20  #: stop once this many steps in a row falsified no new start
@@ -437,7 +438,7 @@ class Arena:
     worst_case_value: Callable | None = None
     worst_case_candidates: tuple = ()
     worst_case_samples: int = 4
-    gradient: GradientSettings = GradientSettings()
+    gradient: GradientSettings = dataclasses.field(default_factory=GradientSettings)
     best_response: BestResponseSettings | None = None
     generator: torch.Generator = dataclasses.field(default_factory=lambda: torch.Generator().manual_seed(0))
     progress: bool = False

@@ -48,8 +48,6 @@ class TargetMixSampler:
     """
 
     def __init__(self, target_fraction: float):
-        if not 0.0 <= target_fraction <= 1.0:
-            raise ValueError(f"target_fraction must be in [0, 1], got {target_fraction}")
         self.target_fraction = float(target_fraction)
 
     def __call__(self, problem: Problem, n: int, generator: torch.Generator) -> torch.Tensor:

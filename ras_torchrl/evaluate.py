@@ -25,6 +25,7 @@ from .data import sample_where
 from .networks import StageNetworks
 from .policy import SwitchingPolicy
 from .rollout import ras_task_success, reached_target, rollout
+from .stages import stage as stage_record
 from .targets import transform_hg
 
 log = logging.getLogger(__name__)
@@ -80,13 +81,13 @@ class SetEvaluator:
         steps: int = 200,
         seed: int = 0,
     ):
-        self.problem, self.stage, self.hg_threshold = problem, stage, float(hg_threshold)
+        self.problem, self.stage, self.hg_threshold = problem, stage_record(stage), float(hg_threshold)
         self.reference, self.h_nets = reference, h_nets
         self.n_states, self.steps, self.seed = n_states, steps, seed
 
     def predicted(self, nets: StageNetworks, x: torch.Tensor) -> torch.Tensor:
         w = nets.value()(x).squeeze(-1)
-        if self.stage == "H":
+        if self.stage.kernel:
             return transform_hg(w, self.problem.target_margin(x), self.hg_threshold) > 0
         return w > 0
 
@@ -96,23 +97,21 @@ class SetEvaluator:
         RA reaches ``T`` safely."""
         p = self.problem
         control = nets.control_policy
-        if self.stage == "V":
+        if self.stage.reach == "H_g":
             control = SwitchingPolicy(p, self.h_nets, nets, self.hg_threshold)
         states = rollout(p, x0, control, nets.disturbance_policy, self.steps)
-        if self.stage == "H":
+        if self.stage.kernel:
             return ras_task_success(p, states, min_stay=self.steps + 1)
-        return (ras_task_success if self.stage == "V" else reached_target)(p, states)
+        return (ras_task_success if self.stage.reach == "H_g" else reached_target)(p, states)
 
     def __call__(self, nets: StageNetworks) -> dict:
-        name = {"H": "as", "V": "ras", "RA": "ra"}[self.stage]
+        name = self.stage.prefix
         gen = torch.Generator().manual_seed(self.seed)
         p, device = self.problem, nets_device(nets)
         if self.reference is not None:
             nodes = self.reference.grid.points()
             pred = self.predicted(nets, nodes)
-            true = {"H": self.reference.kernel, "V": self.reference.ras_set, "RA": self.reference.ra_set}[
-                self.stage
-            ]
+            true = getattr(self.reference, self.stage.grid_set)
             iou = float((pred & true).sum() / (pred | true).sum().clamp(min=1))
             claimed = lambda x: self.predicted(nets, x)  # noqa: E731
             x0 = sample_where(p, claimed, self.n_states, gen, device, what=f"the learned {name.upper()} set")
@@ -123,7 +122,7 @@ class SetEvaluator:
                 f"{name}_precision": precision,
                 f"{name}_volume": self.reference.grid.volume(pred),
             }
-        if self.stage == "H":
+        if self.stage.kernel:
             x0 = sample_where(p, lambda x: p.target_margin(x) > 0, self.n_states, gen, what="T")
         else:
             x0 = p.sample(self.n_states, generator=gen)

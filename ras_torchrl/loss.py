@@ -103,13 +103,7 @@ class MaxMinDDPGLoss(LossModule):
         gamma: float = 0.95,
         loss_function: str = "l2",
     ):
-        super().__init__()
-        if not 0.0 < gamma < 1.0:
-            raise ValueError(f"gamma must be in (0, 1), got {gamma}")
-        if critic_type not in ("q", "value"):
-            raise ValueError(f"unknown critic {critic_type!r}; valid: q, value")
-        if loss_function not in LOSS_FUNCTIONS:
-            raise ValueError(f"unknown loss_function {loss_function!r}; valid: {', '.join(LOSS_FUNCTIONS)}")
+        super().__init__()  # the arguments were checked with the config (ras_torchrl.config)
         self.convert_to_functional(control_actor, "control_actor", create_target_params=True)
         self.convert_to_functional(disturbance_actor, "disturbance_actor", create_target_params=True)
         self.convert_to_functional(critic, "critic", create_target_params=True)

@@ -85,10 +85,6 @@ class EnsembleLinear(nn.Module):
 def mlp(in_features: int, out_features: int, hidden: list[int], activation: str, ensemble: int = 1) -> MLP:
     """TorchRL's ``MLP``; with ``ensemble = n > 1``, ``n`` independent ones mapping
     ``[n, B, in] -> [n, B, out]``."""
-    if activation not in ACTIVATIONS:
-        raise ValueError(f"unknown activation {activation!r}; valid: {', '.join(ACTIVATIONS)}")
-    if ensemble < 1:
-        raise ValueError(f"ensemble must be >= 1, got {ensemble}")
     return MLP(
         in_features=in_features,
         out_features=out_features,
@@ -147,8 +143,6 @@ class AsinhScale(nn.Module):
 
     def __init__(self, scale: float = 0.0):
         super().__init__()
-        if scale < 0:
-            raise ValueError(f"asinh_scale must be >= 0, got {scale}")
         self.scale = float(scale)
 
     def forward(self, w: torch.Tensor) -> torch.Tensor:

@@ -17,7 +17,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from envs import Problem
 
-from .adversaries import BestResponseSettings, GradientSettings, check_adversaries
+from .adversaries import BestResponseSettings, GradientSettings
 from .budget import TimeBudget
 from .checkpoint import (
     CheckpointError,
@@ -27,34 +27,25 @@ from .checkpoint import (
     stage_checkpoint_path,
     write_json,
 )
+from .config import PLANS, validate_eval
 from .evaluate import SetEvaluator, evaluate_claims
-from .export import check_formats, export_policy
+from .export import export_policy
 from .figures import learned_sets_figure
-from .learner import stage_network
-from .logger import WANDB_MODES, make_logger
-from .loss import LOSS_FUNCTIONS
-from .networks import ACTIVATIONS, CRITICS
+from .logger import make_logger
 from .policy import SwitchingPolicy
 from .report import write_report
+from .stages import STAGES
 from .targets import transform_hg
 from .trainer import StageTrainer, check_resumable
 
 log = logging.getLogger(__name__)
 
-PLANS = {
-    "H": ["H"],
-    "V": ["V"],
-    "RA": ["RA"],
-    "all": ["H", "V", "RA", "eval", "export"],
-    "eval": ["eval"],
-    "export": ["export"],
-}
 #: the steps of a plan that train (and checkpoint) a stage
-TRAINED = ("H", "V", "RA")
+TRAINED = tuple(STAGES)
 #: the finished stages a step of a plan needs (from this run, an earlier step, or *_checkpoint=)
-NEEDS = {"V": ("H",), "eval": ("H", "V"), "export": ("H", "V")}
+NEEDS = {**{s.name: s.needs for s in STAGES.values()}, "eval": ("H", "V"), "export": ("H", "V")}
 #: the metric a run returns to Hydra per stage, the objective of sweepers (hydra/sweeper=ras_optuna)
-OBJECTIVES = {"H": "score_H", "V": "score_V", "RA": "score_RA", "all": "score_V", "eval": "ras_accuracy"}
+OBJECTIVES = {**{s: f"score_{s}" for s in STAGES}, "all": "score_V", "eval": "ras_accuracy"}
 
 
 def objective(stage: str, metrics: dict) -> float | None:
@@ -64,109 +55,11 @@ def objective(stage: str, metrics: dict) -> float | None:
     return None if value is None else float(value)
 
 
-def validate(cfg: DictConfig) -> None:
-    """Fail before any work on the config errors a user can make on the command line."""
-    if cfg.stage not in PLANS:
-        raise ValueError(f"unknown stage {cfg.stage!r}; valid: {', '.join(PLANS)}")
-    algo = cfg.algo
-    if algo.critic not in CRITICS:
-        raise ValueError(f"unknown critic {algo.critic!r}; valid: {', '.join(CRITICS)}")
-    if not 0.0 < algo.gamma < 1.0:
-        raise ValueError(f"algo.gamma must be in (0, 1), got {algo.gamma}")
-    if algo.critic_loss.loss_function not in LOSS_FUNCTIONS:
-        raise ValueError(
-            f"unknown algo.critic_loss.loss_function {algo.critic_loss.loss_function!r}; "
-            f"valid: {', '.join(LOSS_FUNCTIONS)}"
-        )
-    if not algo.reach_scale > 0:
-        raise ValueError(f"algo.reach_scale must be > 0, got {algo.reach_scale}")
-    TimeBudget(cfg.budget.minutes, cfg.budget.shares, PLANS[cfg.stage])  # its own checks
-    stop = algo.train.stop
-    if stop.patience is not None and (isinstance(stop.patience, bool) or stop.patience < 1):
-        raise ValueError(f"algo.train.stop.patience must be >= 1 or null, got {stop.patience}")
-    if not stop.tolerance >= 0:
-        raise ValueError(f"algo.train.stop.tolerance must be >= 0, got {stop.tolerance}")
-    if stop.min_updates < 0:
-        raise ValueError(f"algo.train.stop.min_updates must be >= 0, got {stop.min_updates}")
-    for key in ("num_envs", "frames_per_batch", "updates_per_batch"):
-        if algo.collector[key] < 1:
-            raise ValueError(f"algo.collector.{key} must be >= 1, got {algo.collector[key]}")
-    for stage in ("H", "V", "RA"):
-        s = algo.stages[stage]
-        own = {k for k, v in (s.get("network") or {}).items() if v is not None}
-        where = f"algo.stages.{stage}.network" if own else "algo.network"
-        if unknown := own - set(algo.network):
-            raise ValueError(f"{where}: unknown keys {sorted(unknown)}; valid: {', '.join(algo.network)}")
-        net = stage_network(algo, stage)
-        if net["activation"] not in ACTIVATIONS:
-            raise ValueError(f"unknown activation {net['activation']!r}; valid: {', '.join(ACTIVATIONS)}")
-        if net.get("ensemble", 1) < 1:
-            raise ValueError(f"{where}.ensemble must be >= 1, got {net['ensemble']}")
-        if net.get("asinh_scale", 0.0) < 0:
-            raise ValueError(f"{where}.asinh_scale must be >= 0, got {net['asinh_scale']}")
-        for key in ("updates", "episode_steps"):
-            if s[key] < 1:
-                raise ValueError(f"algo.stages.{stage}.{key} must be >= 1, got {s[key]}")
-        if not 0 <= s.target_fraction <= 1:
-            raise ValueError(
-                f"algo.stages.{stage}.target_fraction must be in [0, 1], got {s.target_fraction}"
-            )
-        if s.get("gamma") is not None and not 0.0 < s.gamma < 1.0:
-            raise ValueError(f"algo.stages.{stage}.gamma must be in (0, 1) or null, got {s.gamma}")
-        if not 0.0 < s.tau <= 1.0:
-            raise ValueError(f"algo.stages.{stage}.tau must be in (0, 1], got {s.tau}")
-        if not 1 <= s.batch_size <= algo.replay_buffer.size:
-            raise ValueError(
-                f"algo.stages.{stage}.batch_size must be in [1, algo.replay_buffer.size], got {s.batch_size}"
-            )
-    validate_eval(cfg.eval)
-    check_formats(cfg.export.formats)
-    if cfg.export.check_states < 2 or not cfg.export.tolerance > 0:
-        raise ValueError("export.check_states must be >= 2 and export.tolerance > 0")
-    if cfg.logger.name == "wandb" and cfg.logger.mode not in WANDB_MODES:
-        raise ValueError(f"logger.mode must be one of {WANDB_MODES}, got {cfg.logger.mode!r}")
-    try:
-        torch.device(cfg.device)
-    except (RuntimeError, TypeError):
-        raise ValueError(f"device must be cpu, cuda or cuda:<index>, got {cfg.device!r}") from None
-    if str(cfg.device).startswith("cuda") and not torch.cuda.is_available():
-        raise ValueError("device=cuda requested but CUDA is not available; use device=cpu")
-
-
-def validate_eval(e: DictConfig) -> None:
-    """The ``eval:`` keys: adversary names, sample sizes and every adversary's budget."""
-    check_adversaries(e.adversaries, "eval.adversaries")
-    minimum = {
-        "eval.steps": (e.steps, 1),
-        "eval.n_inside": (e.n_inside, 0),
-        "eval.n_outside": (e.n_outside, 0),
-        "eval.worst_case_samples": (e.worst_case_samples, 0),
-        "eval.plot_counterexamples": (e.plot_counterexamples, 0),
-        "eval.best_response.updates": (e.best_response.updates, 1),
-        "eval.gradient.iterations": (e.gradient.iterations, 1),
-        "eval.gradient.restarts": (e.gradient.restarts, 1),
-        "eval.gradient.patience": (e.gradient.patience, 1),
-        "eval.gradient.batch": (e.gradient.batch, 1),
-        "eval.gradient.final_steps": (e.gradient.final_steps, 1),
-    }
-    for key in ("gradient.horizon", "best_response.batch_size"):  # null: the default
-        if OmegaConf.select(e, key) is not None:
-            minimum[f"eval.{key}"] = (OmegaConf.select(e, key), 1)
-    for key, (value, low) in minimum.items():
-        if value < low:
-            raise ValueError(f"{key} must be >= {low}, got {value}")
-    if e.gradient.final_steps > e.steps + 1:
-        raise ValueError(f"eval.gradient.final_steps must be <= eval.steps + 1, got {e.gradient.final_steps}")
-    for key in ("lr", "temperature"):
-        if e.gradient[key] <= 0:
-            raise ValueError(f"eval.gradient.{key} must be > 0, got {e.gradient[key]}")
-
-
 class Pipeline:
     """Runs the configured stages of one run directory; see ``conf/config.yaml``."""
 
     def __init__(self, cfg: DictConfig, problem: Problem, run_dir: Path):
-        validate(cfg)
+        """``cfg``: a config that passed :func:`ras_torchrl.config.validate`."""
         self.cfg, self.problem, self.run_dir = cfg, problem, Path(run_dir)
         self.device = torch.device(cfg.device)
         self.metrics_path = self.run_dir / "metrics.json"
@@ -260,8 +153,9 @@ class Pipeline:
         """Train ``stage`` (for at most ``time_limit`` seconds, :mod:`ras_torchrl.budget`)."""
         h_nets = h_value = None
         provenance = {}
-        if stage == "V":
-            h_nets, h_ckpt = self._load("H", "stage V")
+        if STAGES[stage].needs:  # stage V: H_g from the frozen stage H
+            (need,) = STAGES[stage].needs
+            h_nets, h_ckpt = self._load(need, f"stage {stage}")
             h_value = h_nets.value()
             provenance = {"h_checkpoint": h_ckpt["path"]}
         algo = self.cfg.algo
@@ -281,7 +175,7 @@ class Pipeline:
             algo,
             self.run_dir,
             device=self.device,
-            seed=self.cfg.seed + {"H": 0, "V": 1, "RA": 2}[stage],
+            seed=self.cfg.seed + STAGES[stage].seed_offset,
             h_value=h_value,
             evaluator=evaluator,
             logger=logger,

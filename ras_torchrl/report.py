@@ -29,6 +29,7 @@ from envs import Problem, problem_from_config  # noqa: E402
 from .checkpoint import run_dir_of  # noqa: E402
 from .figures import draw_regions  # noqa: E402
 from .rollout import first_step  # noqa: E402
+from .stages import STAGES  # noqa: E402
 
 #: columns of the adversary table: (header, metric key before the adversary suffix)
 COLUMNS = (
@@ -43,7 +44,6 @@ GRID_COLUMNS = (
     ("grid-RAS starts failed", "grid_inside_failure_rate"),
 )
 POLICY_NAMES = {"ras": "pi_RAS", "ra": "RA policy"}
-STAGE_SCORES = {"H": "AS", "V": "RAS", "RA": "RA"}
 
 
 def fmt(value) -> str:
@@ -98,7 +98,7 @@ def curves_figure(run_dirs, path: Path) -> bool:
     stages = [f.parent.parent.name for f in files]
     for f, stage in zip(files, stages):
         steps, values = read_scalars(f)
-        label = f"stage {stage} ({STAGE_SCORES.get(stage, stage)} set)"
+        label = f"stage {stage} ({STAGES[stage].set_name if stage in STAGES else stage} set)"
         if stages.count(stage) > 1:  # several runs logged into this directory: name the run
             label += f", {f.parents[3].name}"
         ax.plot(steps, values, marker=".", label=label)
@@ -163,7 +163,7 @@ def counterexamples_figure(problem: Problem, counterexamples: dict, point, dims,
 def stage_stop_lines(metrics: dict) -> list[str]:
     """Why each stage ended (``algo.train.stop``), and whether it had converged."""
     lines = []
-    for s in ("H", "V", "RA"):
+    for s in STAGES:
         reason, converged, n = (
             metrics.get(f"stop_{s}"),
             metrics.get(f"converged_{s}"),
@@ -269,9 +269,7 @@ def write_report(run_dir, problem: Problem, cfg, metrics: dict, counterexamples:
     out += [
         f"Run directory `{run_dir}`; stage `{cfg.stage}`, seed {cfg.seed}, critic `{cfg.algo.critic}`. "
         + ", ".join(
-            f"stage {s}: {metrics[f'updates_{s}']} updates"
-            for s in ("H", "V", "RA")
-            if f"updates_{s}" in metrics
+            f"stage {s}: {metrics[f'updates_{s}']} updates" for s in STAGES if f"updates_{s}" in metrics
         )
         + ".",
         "",
@@ -304,9 +302,9 @@ def write_report(run_dir, problem: Problem, cfg, metrics: dict, counterexamples:
         ]
     out += ["## What was learned", ""]
     ious = [
-        f"{name} IoU with the grid {fmt(metrics[k])}"
-        for name, k in (("AS", "as_iou_vs_grid"), ("RAS", "ras_iou_vs_grid"), ("RA", "ra_iou_vs_grid"))
-        if k in metrics
+        f"{s.set_name} IoU with the grid {fmt(metrics[f'{s.prefix}_iou_vs_grid'])}"
+        for s in STAGES.values()
+        if f"{s.prefix}_iou_vs_grid" in metrics
     ]
     if ious:
         out += ["; ".join(ious) + ".", ""]

@@ -36,8 +36,7 @@ from torch import nn
 
 from .reachability import bellman_target as bellman_target  # one backup for this and the grid solver
 from .reachability import scale_reach
-
-STAGES = ("H", "V", "RA")
+from .stages import stage as stage_record
 
 
 def transform_hg(h: torch.Tensor, g: torch.Tensor, threshold: float = 0.0) -> torch.Tensor:
@@ -71,18 +70,15 @@ class TargetRule(nn.Module):
         reach_scale: float = 1.0,
     ):
         super().__init__()
-        if stage not in STAGES:
-            raise ValueError(f"unknown stage {stage!r}; valid: {', '.join(STAGES)}")
-        if (stage == "V") != (h_value is not None):
+        self.spec = stage_record(stage)
+        if (self.spec.reach == "H_g") != (h_value is not None):
             raise ValueError("stage V needs the frozen stage-H value h_value, and only stage V takes one")
         self.stage = stage
         #: margin form: the side of 0 left undiscounted (see the module docstring)
-        self.undiscounted = "positive" if stage == "H" else ("negative" if reach_margin_form else None)
+        self.undiscounted = "positive" if self.spec.kernel else ("negative" if reach_margin_form else None)
         self.h_value = h_value
         self.hg_threshold = float(hg_threshold)
-        if not reach_scale > 0:
-            raise ValueError(f"reach_scale must be > 0, got {reach_scale}")
-        self.reach_scale = float(reach_scale)
+        self.reach_scale = float(reach_scale)  # > 0: checked with the config (ras_torchrl.config)
         if h_value is not None:
             h_value.requires_grad_(False)
 
@@ -92,7 +88,7 @@ class TargetRule(nn.Module):
         if self.undiscounted is None:  # the paper's discounted V: unique fixed point, start at 0
             return 0.0
         x = problem.sample(n, generator=torch.Generator().manual_seed(0))
-        if self.stage == "H":
+        if self.spec.kernel:
             return float(problem.gbar(x).max())
         return float(torch.minimum(problem.safety_margin(x), problem.target_margin(x)).min())
 
@@ -102,11 +98,12 @@ class TargetRule(nn.Module):
         """``(avoid, reach)`` at states ``x`` with target margins ``g`` and safety margins ``l``
         (``g``, ``l``: ``x.shape[:-1]``); stage V: ``h``, the stage-H value at ``x`` if it is
         known already (labelled in the replay buffer), else ``h_value(x)``."""
-        if self.stage == "H":
-            return torch.minimum(g, l), torch.full_like(g, -torch.inf)
-        if self.stage == "RA":
-            return l, scale_reach(g, self.reach_scale)
+        avoid = torch.minimum(g, l) if self.spec.avoid == "gbar" else l
+        if self.spec.reach is None:
+            return avoid, torch.full_like(g, -torch.inf)
+        if self.spec.reach == "g":
+            return avoid, scale_reach(g, self.reach_scale)
         if h is None:
             with torch.no_grad():
                 h = self.h_value(x).squeeze(-1)
-        return l, scale_reach(transform_hg(h, g, self.hg_threshold), self.reach_scale)
+        return avoid, scale_reach(transform_hg(h, g, self.hg_threshold), self.reach_scale)

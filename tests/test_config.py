@@ -6,6 +6,8 @@ import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig, ListConfig, OmegaConf
 
+import ras_torchrl.config  # noqa: F401  (registers the schema the yaml files name)
+
 CONF = Path(__file__).resolve().parents[1] / "conf"
 PRESETS = sorted(p.stem for p in (CONF / "experiment").glob("*.yaml"))
 TUNED = sorted(p.stem for p in (CONF / "tuned").glob("*.yaml"))

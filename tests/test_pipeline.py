@@ -359,6 +359,8 @@ def compose(overrides):
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
 
+    import ras_torchrl.config  # noqa: F401  (registers the schema the yaml files name)
+
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         return hydra_compose("config", overrides=overrides)
 
@@ -388,10 +390,11 @@ def compose(overrides):
         ("algo.reach_scale=0", "algo.reach_scale must be > 0"),
         ("algo.network.asinh_scale=-1", "algo.network.asinh_scale must be >= 0"),
         ("algo.stages.V.network.asinh_scale=-1", "algo.stages.V.network.asinh_scale must be >= 0"),
-        ("+algo.stages.RA.network.width=3", "algo.stages.RA.network: unknown keys ['width']"),
-        ("+algo.stages.V.network.critic=q", "algo.stages.V.network: unknown keys ['critic']"),
         ("export.formats=[onnx,tflite]", "export.formats: unknown or empty"),
         ("export.check_states=1", "export.check_states must be >= 2"),
+        ("+algo.stages.RA.network.width=3", "algo.stages.RA.network: unknown keys ['width']"),
+        ("+algo.stages.V.network.critic=q", "algo.stages.V.network: unknown keys ['critic']"),
+        ("+algo.gama=0.9", "algo: unknown keys ['gama']"),
     ],
 )
 def test_bad_configs_fail_with_clear_messages(override, message):
@@ -399,12 +402,31 @@ def test_bad_configs_fail_with_clear_messages(override, message):
         pytest.skip("CUDA is available here")
     from omegaconf import OmegaConf
 
-    from ras_torchrl.pipeline import validate
+    from ras_torchrl.config import validate
 
     cfg = compose(override.split())
     with pytest.raises(ValueError, match=re.escape(message)):
         validate(cfg)
         get_problem(cfg.env.name, **OmegaConf.to_container(cfg.env.overrides))
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("seed=abc", "Value 'abc' of type 'str' could not be converted to Integer\n    full_key: seed"),
+        ("algo.stages.V.batch_size=1.5", "to Integer\n    full_key: algo.stages.V.batch_size"),
+        ("algo.reach_margin_form=maybe", "full_key: algo.reach_margin_form"),
+        ("eval.adversaries=gradient", "full_key: eval.adversaries"),
+        ("algo.train.stop.patience=true", "full_key: algo.train.stop.patience"),
+    ],
+)
+def test_values_of_the_wrong_type_are_refused_by_name(override, message):
+    """The schema (ras_torchrl/config.py) refuses a wrong type or an unknown key while Hydra composes."""
+    from hydra.errors import ConfigCompositionException
+
+    with pytest.raises(ConfigCompositionException) as info:
+        compose([override])
+    assert message in str(info.value.__cause__ or info.value), str(info.value.__cause__)
 
 
 @pytest.mark.parametrize(

@@ -20,6 +20,7 @@ from ras_torchrl.data import H_VALUE, transitions
 from ras_torchrl.loss import MaxMinDDPGLoss, reverse_gradient
 from ras_torchrl.networks import StageNetworks
 from ras_torchrl.policy import SwitchingPolicy
+from ras_torchrl.reachability import scale_reach
 from ras_torchrl.targets import TargetRule, bellman_target, transform_hg
 
 NET = {"actor_hidden": [16], "critic_hidden": [32, 32], "activation": "silu"}
@@ -122,7 +123,7 @@ def test_reach_scale_multiplies_only_the_positive_reach():
     assert (r1 < 0).any() and (r1 > 0).any()
     for bad in (0.0, -1.0):
         with pytest.raises(ValueError, match="reach_scale must be > 0"):
-            TargetRule("RA", reach_scale=bad)
+            scale_reach(g, bad)
 
 
 def test_margin_forms_leave_one_side_undiscounted():
@@ -377,10 +378,6 @@ def test_critic_loss_is_the_mean_squared_td_error():
             a, r, next_value(p, nets, td), 0.95, "positive"
         )
         torch.testing.assert_close(plain.loss_value(td)[0], delta.pow(2).mean())
-    with pytest.raises(ValueError, match="valid: l2, l1, smooth_l1"):
-        MaxMinDDPGLoss(
-            nets.control, nets.disturbance, nets.critic, TargetRule("H"), p, "value", loss_function="x"
-        )
 
 
 def test_loss_keys_plug_in_another_layout_and_write_the_td_error():

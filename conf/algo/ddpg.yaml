@@ -1,4 +1,7 @@
 # Two-step max-min DDPG (paper Algorithm 1). CPU default: small networks, value critic.
+defaults:
+  - ddpg_schema  # the keys' types (ras_torchrl/config.py)
+  - _self_
 name: ddpg
 # "value": state-value critic with targets through the known dynamics f (Algorithm 1 as printed);
 # "q": Q(x, u, d) from stored transitions (the authors' code)

@@ -1,4 +1,7 @@
 # Grid (tabular) solver: value iteration for H, H_g, V and the RA baseline (ras_torchrl.tabular.run)
+defaults:
+  - tabular_schema  # the keys' types (ras_torchrl/config.py)
+  - _self_
 name: tabular
 # 2-D problems (any 2-D or 3-D problem works; angle dims, envs.Problem.angle_dims, are periodic)
 resolution: 401          # grid nodes per state axis (over the problem's sampling box)

@@ -1,3 +1,6 @@
+defaults:
+  - custom_schema  # the keys' types (ras_torchrl/config.py)
+  - _self_
 # Your own problem: a subclass of envs.Problem in your module (README, "Your own problem"), e.g.
 #   python -m ras_torchrl env=custom env.problem=examples.dubins_wind:DubinsWind algo=tabular
 #   python -m ras_torchrl env=custom env.problem=my_module:MyProblem +env.overrides.dt=0.05

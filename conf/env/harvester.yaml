@@ -1,4 +1,7 @@
 # Tractor unloading a moving harvester (paper Sec. V-B-2). Constants: PROBLEMS.md section 2.
+defaults:
+  - env_schema  # the keys' types (ras_torchrl/config.py)
+  - _self_
 name: harvester
 # any constant of envs.Harvester, e.g. {harvester_speed: 1.2}
 overrides: {}

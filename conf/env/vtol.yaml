@@ -1,4 +1,7 @@
 # VTOL taxi, 18-D (paper Sec. V-B-1). Constants: PROBLEMS.md section 3.
+defaults:
+  - env_schema  # the keys' types (ras_torchrl/config.py)
+  - _self_
 name: vtol
 # any constant of envs.VTOL, e.g. {d_max: 0.2}
 overrides: {}

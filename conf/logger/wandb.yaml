@@ -3,6 +3,9 @@
 # logger=wandb logger.mode=online; `wandb sync <run dir>/wandb/offline-run-*` uploads offline runs.
 # The mode, first to last: logger.mode given on the command line, WANDB_MODE in the environment,
 # then the value below (docs/usage.md, "Logging").
+defaults:
+  - wandb_schema  # the keys' types (ras_torchrl/config.py)
+  - _self_
 name: wandb
 mode: offline  # offline | online | disabled
 project: ras_torchrl
