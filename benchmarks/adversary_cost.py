@@ -29,11 +29,13 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from envs import PROBLEMS, problem_from_config
-from ras_torchrl.adversaries import ADVERSARIES, BestResponseSettings, GradientSettings, gradient_falsify
 from ras_torchrl.checkpoint import load_stage
-from ras_torchrl.evaluate import evaluate_claims
 from ras_torchrl.networks import StageNetworks
 from ras_torchrl.policy import SwitchingPolicy
+from ras_torchrl.verification.arena import ADVERSARIES
+from ras_torchrl.verification.best_response import BestResponseSettings
+from ras_torchrl.verification.claims import evaluate_claims
+from ras_torchrl.verification.falsifier import GradientSettings, gradient_falsify
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 

@@ -19,9 +19,10 @@ from pathlib import Path
 import torch
 
 import ras_torchrl
-from ras_torchrl.adversaries import GradientSettings, gradient_falsify, play
 from ras_torchrl.checkpoint import load_stage
 from ras_torchrl.data import sample_where
+from ras_torchrl.verification.attack import play
+from ras_torchrl.verification.falsifier import GradientSettings, gradient_falsify
 
 
 def attacks() -> dict[str, GradientSettings]:

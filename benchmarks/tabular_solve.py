@@ -14,9 +14,9 @@ import argparse
 import statistics
 
 import torch
-from omegaconf import OmegaConf
 
 import envs
+from ras_torchrl.config import load_group
 from ras_torchrl.tabular import polygon
 from ras_torchrl.tabular.actions import action_set
 from ras_torchrl.tabular.bellman import TargetRule, make_game
@@ -56,7 +56,7 @@ def main():
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
-    cfg = OmegaConf.load("conf/algo/tabular.yaml")
+    cfg = load_group("conf/algo/tabular.yaml")
     problem = envs.get_problem("double_integrator")
     kernel = polygon.viability_kernel(problem)
     ras = polygon.reach_avoid_stay_set(problem, kernel.polygon)

@@ -30,6 +30,7 @@ import torch
 from omegaconf import OmegaConf
 
 from envs import PROBLEMS, get_problem
+from ras_torchrl.config import load_group
 from ras_torchrl.networks import StageNetworks
 from ras_torchrl.trainer import StageTrainer
 
@@ -38,7 +39,7 @@ CONF = Path(__file__).resolve().parents[1] / "conf"
 
 def algo_config(problem: str, critic: str, updates: int, compile_: bool = False, stage: str = "H"):
     cfg = OmegaConf.merge(
-        OmegaConf.load(CONF / "algo" / "ddpg.yaml"),
+        load_group(CONF / "algo" / "ddpg.yaml"),
         OmegaConf.load(CONF / "tuned" / f"ddpg_{problem}.yaml").algo,
     )
     cfg.critic = critic

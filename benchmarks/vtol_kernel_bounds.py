@@ -2,7 +2,7 @@
 
     python benchmarks/vtol_kernel_bounds.py [--h-checkpoint <run dir or H .pt>] [--samples 200000]
 
-Prints (``ras_torchrl/tabular/vtol_kernel.py`` has the reasoning):
+Prints (``ras_torchrl/verification/vtol_kernel.py`` has the reasoning):
 
 1. the collision analysis: how close the building, the domain's walls and the two other VTOLs
    can come to the target ball T, and the share of the other VTOLs' sampling box (= the share of
@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from envs import get_problem
-from ras_torchrl.tabular import vtol_kernel as vk
+from ras_torchrl.verification import vtol_kernel as vk
 
 
 def collision_report(p, samples: int, seed: int) -> dict:

@@ -54,7 +54,7 @@ eval:
   n_outside: 1000
   steps: 500
   # adversaries besides the learned stage-V disturbance (the paper's), each against pi_RAS and the
-  # RA policy (ras_torchrl/adversaries.py); figures get their name as suffix, and "_strongest" all
+  # RA policy (ras_torchrl/verification/arena.py); figures get their name as suffix, and "_strongest" all
   # of them at once (a start succeeds only if it does against every adversary):
   #   bang_bang      a random vertex of the box every step
   #   worst_case     every step, the sampled disturbance that minimises the learned value of the next state
@@ -68,7 +68,7 @@ eval:
     updates: 1000
     batch_size: 256  # null: algo.stages.<H|V>.batch_size (cost per update grows with it)
   gradient:
-    # a search that runs until it stops finding failures (ras_torchrl/adversaries.py, gradient_falsify)
+    # a search that runs until it stops finding failures (ras_torchrl/verification/falsifier.py)
     iterations: 60     # cap on the Adam steps of one attack (its cost: docs/benchmarks.md)
     patience: 20       # it stops once this many steps in a row falsified no new start
     restarts: 3        # the learned adversary's sequence, each box vertex held, then uniform and bang-bang

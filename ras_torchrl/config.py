@@ -11,6 +11,7 @@ the config feeds do not check it again.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields, is_dataclass
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -18,7 +19,6 @@ from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, DictConfig, OmegaConf
 
 from . import progress
-from .adversaries import GradientSettings, check_adversaries
 from .budget import TimeBudget
 from .export import check_formats
 from .learner import stage_network
@@ -26,6 +26,8 @@ from .logger import WANDB_MODES
 from .loss import LOSS_FUNCTIONS
 from .networks import ACTIVATIONS, CRITICS
 from .stages import STAGES
+from .verification.arena import check_adversaries
+from .verification.falsifier import GradientSettings
 
 
 # ----------------------------------------------------------------- algo=ddpg (conf/algo/ddpg.yaml)
@@ -241,19 +243,37 @@ class RunConfig:
     export: ExportConfig = MISSING
 
 
+#: ``(group, name) -> schema``: the names the yaml files' ``defaults`` lists use
+SCHEMAS = {
+    (None, "run_schema"): RunConfig,
+    ("algo", "ddpg_schema"): DDPGConfig,
+    ("algo", "tabular_schema"): TabularConfig,
+    ("env", "env_schema"): EnvConfig,
+    ("env", "custom_schema"): CustomEnvConfig,
+    ("logger", "logger_schema"): LoggerConfig,
+    ("logger", "wandb_schema"): WandbConfig,
+}
+
+
 def register() -> None:
-    """The schemas, under the names the yaml files' ``defaults`` lists use."""
+    """The schemas in Hydra's ConfigStore (:data:`SCHEMAS`)."""
     cs = ConfigStore.instance()
-    cs.store(name="run_schema", node=RunConfig)
-    cs.store(group="algo", name="ddpg_schema", node=DDPGConfig)
-    cs.store(group="algo", name="tabular_schema", node=TabularConfig)
-    cs.store(group="env", name="env_schema", node=EnvConfig)
-    cs.store(group="env", name="custom_schema", node=CustomEnvConfig)
-    cs.store(group="logger", name="logger_schema", node=LoggerConfig)
-    cs.store(group="logger", name="wandb_schema", node=WandbConfig)
+    for (group, name), node in SCHEMAS.items():
+        cs.store(group=group, name=name, node=node)
 
 
 register()
+
+
+def load_group(path) -> DictConfig:
+    """A config group's yaml file (e.g. ``conf/algo/ddpg.yaml``) on its own, typed by the schema
+    its ``defaults`` list names, as Hydra composes it: for scripts and tests that build a stage
+    without a whole run's config."""
+    node = OmegaConf.load(path)
+    group = Path(path).parent.name
+    names = [d for d in node.pop("defaults", []) if d != "_self_"]
+    schema = [SCHEMAS[(group, n)] for n in names]
+    return OmegaConf.merge(*(OmegaConf.structured(c) for c in schema), node)
 
 
 # ----------------------------------------------------------------- the validation pass

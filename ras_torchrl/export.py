@@ -191,56 +191,19 @@ def export_policy(
     and ``parity_on_noise_states``: each ``pi_ras`` file's difference on those same states."""
     check_formats(formats)
     policy = copy.deepcopy(policy).to("cpu").eval().requires_grad_(False)
-    problem, out_dir = policy.problem, Path(out_dir)
+    out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     x = parity_states(policy, check_states, seed)
     modules = {"pi_ras": policy, "values": MonitoredValues(policy)}
     with torch.no_grad():
         reference = {name: _arrays(module(x)) for name, module in modules.items()}
         python_noise, noise_idx = python_batch_noise(policy, x, reference["pi_ras"][0])
-    hg = reference["values"][1]
-    info = {
-        "problem": problem.name,
-        "state_names": list(problem.state_names),  # the input's columns, in order
-        "control_names": list(problem.control_names),  # pi_ras's output columns
-        "disturbance_names": list(problem.disturbance_names),
-        "input": {"name": INPUT, "shape": ["batch", problem.state_dim], "dtype": "float32"},
-        "outputs": {name: list(outs) for name, outs in OUTPUTS.items()},
-        "action_low": problem.control_low.tolist(),
-        "action_high": problem.control_high.tolist(),
-        "hg_threshold": policy.hg_threshold,
-        "files": {},
-        "parity": {},
-        "parity_states": {"n": len(x), "pi_H_side": int((hg > 0).sum()), "pi_V_side": int((hg <= 0).sum())},
-        "tolerance": tolerance,
-        "python_batch_noise": python_noise,
-        "python_batch_noise_states": len(noise_idx),
-        # each pi_ras file on the noise floor's own states (like for like with python_batch_noise)
-        "parity_on_noise_states": {},
-        "torch": torch.__version__,
-        "ras_torchrl": __version__,
-        "sources": sources or {},
-    }
-    example = x[:16]
+    info = export_header(policy, x, reference["values"][1], tolerance, sources)
+    info.update(python_batch_noise=python_noise, python_batch_noise_states=len(noise_idx))
+    # each pi_ras file on the noise floor's own states (like for like with python_batch_noise)
+    info["parity_on_noise_states"] = {}
     for name, module in modules.items():
-        program = _export_program(module, example)
-        for fmt in sorted(formats, key=lambda f: f != "torch_export"):  # .pt2 before the ONNX translation
-            path = out_dir / f"{name}{FORMATS[fmt]}"
-            if fmt == "torch_export":
-                atomic_write(path, lambda f, p=program: torch.export.save(p, f))
-            else:
-                info["onnx_opset"] = _save_onnx(program, example, OUTPUTS[name], path)
-            info["files"][f"{name}_{fmt}"] = path.name
-            if fmt == "onnx" and importlib.util.find_spec("onnxruntime") is None:
-                log.warning("onnxruntime is not installed: %s is not checked", path.name)
-                continue
-            got = _run_files(path, fmt, x)
-            info["parity"][f"{name}_{fmt}"] = {
-                out: float(np.abs(a - b).max()) for out, a, b in zip(OUTPUTS[name], got, reference[name])
-            }
-            if name == "pi_ras":
-                on_noise = np.abs(got[0][noise_idx] - reference[name][0][noise_idx]).max()
-                info["parity_on_noise_states"][f"{name}_{fmt}"] = float(on_noise)
+        write_and_check(name, module, formats, x, reference[name], noise_idx, out_dir, info)
     for name in modules:  # files of an earlier export in other formats would not match this one
         for fmt in set(FORMATS) - set(formats):
             stale = out_dir / f"{name}{FORMATS[fmt]}"
@@ -267,3 +230,53 @@ def export_policy(
             f"(details in {out_dir / 'export.json'})"
         )
     return info
+
+
+def export_header(
+    policy: SwitchingPolicy, x: torch.Tensor, hg: np.ndarray, tolerance: float, sources
+) -> dict:
+    """``export.json`` before the files: what the files compute, on which columns, and from what."""
+    problem = policy.problem
+    return {
+        "problem": problem.name,
+        "state_names": list(problem.state_names),  # the input's columns, in order
+        "control_names": list(problem.control_names),  # pi_ras's output columns
+        "disturbance_names": list(problem.disturbance_names),
+        "input": {"name": INPUT, "shape": ["batch", problem.state_dim], "dtype": "float32"},
+        "outputs": {name: list(outs) for name, outs in OUTPUTS.items()},
+        "action_low": problem.control_low.tolist(),
+        "action_high": problem.control_high.tolist(),
+        "hg_threshold": policy.hg_threshold,
+        "files": {},
+        "parity": {},
+        "parity_states": {"n": len(x), "pi_H_side": int((hg > 0).sum()), "pi_V_side": int((hg <= 0).sum())},
+        "tolerance": tolerance,
+        "torch": torch.__version__,
+        "ras_torchrl": __version__,
+        "sources": sources or {},
+    }
+
+
+def write_and_check(name, module, formats, x, reference, noise_idx, out_dir: Path, info: dict) -> None:
+    """``module`` exported once, written in every format (``.pt2`` first: ONNX is translated from
+    it), each file run on ``x`` against the Python ``reference``; ``info`` gets the files and the
+    largest differences."""
+    example = x[:16]
+    program = _export_program(module, example)
+    for fmt in sorted(formats, key=lambda f: f != "torch_export"):
+        path = out_dir / f"{name}{FORMATS[fmt]}"
+        if fmt == "torch_export":
+            atomic_write(path, lambda f, p=program: torch.export.save(p, f))
+        else:
+            info["onnx_opset"] = _save_onnx(program, example, OUTPUTS[name], path)
+        info["files"][f"{name}_{fmt}"] = path.name
+        if fmt == "onnx" and importlib.util.find_spec("onnxruntime") is None:
+            log.warning("onnxruntime is not installed: %s is not checked", path.name)
+            continue
+        got = _run_files(path, fmt, x)
+        info["parity"][f"{name}_{fmt}"] = {
+            out: float(np.abs(a - b).max()) for out, a, b in zip(OUTPUTS[name], got, reference)
+        }
+        if name == "pi_ras":
+            on_noise = np.abs(got[0][noise_idx] - reference[0][noise_idx]).max()
+            info["parity_on_noise_states"][f"{name}_{fmt}"] = float(on_noise)

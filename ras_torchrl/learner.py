@@ -13,7 +13,8 @@ actor ``pi_d`` and primes their target copies:
 ``y`` is the stage's Bellman target from the target networks (:mod:`ras_torchrl.targets`: the only
 thing in which stages H, V and RA differ); each network's gradient is clipped to the norm
 ``optim.max_grad_norm``. The best-response adversary trains its disturbance with the same
-:meth:`Learner.update`, the control frozen (:func:`ras_torchrl.adversaries.train_best_response`).
+:meth:`Learner.update`, the control frozen
+(:func:`ras_torchrl.verification.best_response.train_best_response`).
 """
 
 from __future__ import annotations

@@ -17,7 +17,6 @@ from omegaconf import DictConfig, OmegaConf
 
 from envs import Problem
 
-from .adversaries import BestResponseSettings, GradientSettings
 from .budget import TimeBudget
 from .checkpoint import (
     CheckpointError,
@@ -28,15 +27,18 @@ from .checkpoint import (
     write_json,
 )
 from .config import PLANS, validate_eval
-from .evaluate import SetEvaluator, evaluate_claims
 from .export import export_policy
 from .figures import learned_sets_figure
 from .logger import make_logger
 from .policy import SwitchingPolicy
 from .report import write_report
 from .stages import STAGES
-from .targets import transform_hg
 from .trainer import StageTrainer, check_resumable
+from .verification.best_response import BestResponseSettings
+from .verification.claims import evaluate_claims
+from .verification.falsifier import GradientSettings
+from .verification.grid_reference import grid_sets, learned_values_on_grid
+from .verification.set_quality import SetEvaluator
 
 log = logging.getLogger(__name__)
 
@@ -284,30 +286,12 @@ class Pipeline:
     def grid_ras_set(self):
         """Membership of the grid's RAS set (``V > 0``) at any state on 2-D problems, else ``None``."""
         ref = self.reference()
-        if ref is None:
-            return None
-        from .tabular import policies
-
-        return lambda x: policies.value_at(ref, "V", x) > 0
+        return None if ref is None else grid_sets(ref)["RAS"]
 
     def write_grid_values(self, h_nets, v_nets, ra_nets, hg_threshold: float) -> None:
         """``values.npz``: learned H_margin, H, H_g, V (and V_RA) on the tabular solver's grid."""
-        ref = self.reference()
-        nodes = ref.grid.points().to(self.device)
-        shape = ref.H.shape
-        h = h_nets.value()(nodes).squeeze(-1)  # margin form: H = min(H_margin, 0)
-        arrays = {
-            "H_margin": h,
-            "H": h.clamp(max=0),
-            "H_g": transform_hg(h, self.problem.target_margin(nodes), hg_threshold),
-            "V": v_nets.value()(nodes).squeeze(-1),
-        }
-        if ra_nets is not None:
-            arrays["V_RA"] = ra_nets.value()(nodes).squeeze(-1)
-        out = {k: v.reshape(shape).cpu().numpy() for k, v in arrays.items()}
-        for i, axis in enumerate(ref.grid.axes):
-            out[f"axis_{i}"] = axis.cpu().numpy()
-        np.savez(self.run_dir / "values.npz", **out)
+        values = learned_values_on_grid(self.reference(), h_nets, v_nets, ra_nets, hg_threshold)
+        np.savez(self.run_dir / "values.npz", **values)
 
     def write_figure(self, h_nets, v_nets, ra_nets, hg_threshold: float) -> None:
         """``sets.png``: the learned sets on the slice ``env.slice`` (with the grid sets in 2-D)."""
@@ -316,16 +300,7 @@ class Pipeline:
         sets = {"AS": lambda x: pi_ras.hg(x) > 0, "RAS": lambda x: v_nets.value()(x).squeeze(-1) > 0}
         if ra_nets is not None:
             sets["RA"] = lambda x: ra_nets.value()(x).squeeze(-1) > 0
-        reference = None
-        if self.reference() is not None:
-            from .tabular import policies
-
-            ref = self.reference()
-            reference = {
-                "AS": lambda x: policies.in_kernel(ref, x),
-                "RAS": self.grid_ras_set(),
-                "RA": lambda x: policies.value_at(ref, "V_RA", x) > 0,
-            }
+        reference = None if self.reference() is None else grid_sets(self.reference())
         point, dims = list(self.cfg.env.slice.point), tuple(self.cfg.env.slice.dims)
         learned_sets_figure(
             p,

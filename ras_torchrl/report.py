@@ -322,46 +322,48 @@ def write_report(run_dir, problem: Problem, cfg, metrics: dict, counterexamples:
         out += [f"No CSV logs under `logs/` (this run used logger={cfg.logger.name}).", ""]
     out += ["## Where it fails", ""]
     if counterexamples is not None:
-        rows = []
-        for key, label in POLICY_NAMES.items():
-            if key in counterexamples:
-                rows.append(
-                    [
-                        label,
-                        *(
-                            len(counterexamples[key][n]["x0"])
-                            for n in [*counterexamples["adversaries"], "strongest"]
-                        ),
-                    ]
-                )
-        out += [
-            "Counterexamples: starts inside the learned RAS set that fail, per adversary (all stored in "
-            "`counterexamples.pt`: start state and disturbance sequence, replayable with "
-            "`ras_torchrl.adversaries.OpenLoop`).",
-            "",
-            table(["policy", *counterexamples["adversaries"], "strongest"], rows),
-            "",
-        ]
-        if counterexamples_figure(problem, counterexamples, point, dims, run_dir / "counterexamples.png"):
-            out += [
-                "![counterexamples](counterexamples.png)",
-                "",
-                "The first strongest-adversary counterexamples, re-rolled with their exact disturbance "
-                f"sequences, on the slice plane (dims {list(dims)}; other coordinates move freely in higher "
-                "dimensions) and their margins over time.",
-                "",
-            ]
-        elif not metrics.get("eval_n_inside"):
-            out += ["The learned RAS set is empty: no start inside it to falsify.", ""]
-        else:
-            out += [
-                "No counterexample: every start inside the learned RAS set succeeded against every "
-                "adversary.",
-                "",
-            ]
+        out += failure_lines(problem, metrics, counterexamples, point, dims, run_dir)
     path = run_dir / "report.md"
     path.write_text("\n".join(out))
     return path
+
+
+def failure_lines(
+    problem: Problem, metrics: dict, counterexamples: dict, point, dims, run_dir: Path
+) -> list[str]:
+    """The counterexamples found inside the learned RAS set, per policy and adversary, and their
+    figure (``counterexamples.png``)."""
+    names = [*counterexamples["adversaries"], "strongest"]
+    rows = [
+        [label, *(len(counterexamples[key][n]["x0"]) for n in names)]
+        for key, label in POLICY_NAMES.items()
+        if key in counterexamples
+    ]
+    out = [
+        "Counterexamples: starts inside the learned RAS set that fail, per adversary (all stored in "
+        "`counterexamples.pt`: start state and disturbance sequence, replayable with "
+        "`ras_torchrl.verification.attack.OpenLoop`).",
+        "",
+        table(["policy", *names], rows),
+        "",
+    ]
+    if counterexamples_figure(problem, counterexamples, point, dims, run_dir / "counterexamples.png"):
+        out += [
+            "![counterexamples](counterexamples.png)",
+            "",
+            "The first strongest-adversary counterexamples, re-rolled with their exact disturbance "
+            f"sequences, on the slice plane (dims {list(dims)}; other coordinates move freely in higher "
+            "dimensions) and their margins over time.",
+            "",
+        ]
+    elif not metrics.get("eval_n_inside"):
+        out += ["The learned RAS set is empty: no start inside it to falsify.", ""]
+    else:
+        out += [
+            "No counterexample: every start inside the learned RAS set succeeded against every adversary.",
+            "",
+        ]
+    return out
 
 
 def main() -> None:

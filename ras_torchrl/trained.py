@@ -20,11 +20,11 @@ from omegaconf import OmegaConf
 
 from envs import Problem, problem_from_config
 
-from .adversaries import bang_bang
 from .checkpoint import CheckpointError
 from .export import MonitoredValues
 from .policy import SwitchingPolicy
 from .rollout import ras_task_success, rollout
+from .verification.attack import bang_bang
 
 #: disturbances :meth:`TrainedRun.rollout` can play
 ADVERSARIES = ("learned", "bang_bang", "center")

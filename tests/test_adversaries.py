@@ -1,4 +1,4 @@
-"""The evaluation's adversaries (ras_torchrl/adversaries.py): they find what the grid says exists,
+"""The evaluation's adversaries (ras_torchrl/verification/): they find what the grid says exists,
 their failures are real, the strongest summary, the best response's direction, the report."""
 
 from pathlib import Path
@@ -9,23 +9,17 @@ from omegaconf import OmegaConf
 from torch import nn
 
 from envs import get_problem
-from ras_torchrl.adversaries import (
-    Arena,
-    Attack,
-    BestResponseSettings,
-    GradientSettings,
-    OpenLoop,
-    gradient_falsify,
-    play,
-    smooth_robustness,
-    train_best_response,
-)
+from ras_torchrl.config import load_group
 from ras_torchrl.data import sample_where
-from ras_torchrl.evaluate import strongest
 from ras_torchrl.report import write_report
 from ras_torchrl.rollout import ras_task_success, rollout
 from ras_torchrl.tabular import policies
 from ras_torchrl.tabular.solver import solve
+from ras_torchrl.verification.arena import Arena
+from ras_torchrl.verification.attack import Attack, OpenLoop, play
+from ras_torchrl.verification.best_response import BestResponseSettings, train_best_response
+from ras_torchrl.verification.claims import strongest
+from ras_torchrl.verification.falsifier import GradientSettings, gradient_falsify, smooth_robustness
 
 DI = get_problem("double_integrator")
 
@@ -121,7 +115,7 @@ def test_gradient_search_runs_until_it_stops_finding_failures():
 def test_a_trajectory_that_diverges_after_leaving_the_safe_set_still_fails():
     """Only the finite prefix is judged: a run that leaves the box and then overflows is a real
     counterexample (the search keeps it), one that is never finite is none."""
-    from ras_torchrl.adversaries import _window_robustness
+    from ras_torchrl.verification.falsifier import _window_robustness
 
     x0 = torch.zeros(4, 2)
     s = GradientSettings()
@@ -160,7 +154,7 @@ def test_best_response_trains_the_disturbance_against_a_frozen_control():
     control = nn.Linear(2, 1)
     nn.init.zeros_(control.weight), nn.init.zeros_(control.bias)
     before = [q.clone() for q in control.parameters()]
-    algo = OmegaConf.load(Path(__file__).resolve().parents[1] / "conf" / "algo" / "ddpg.yaml")
+    algo = load_group(Path(__file__).resolve().parents[1] / "conf" / "algo" / "ddpg.yaml")
     algo.network.update(actor_hidden=[16], critic_hidden=[32, 32])
     algo.collector.update(num_envs=32, frames_per_batch=256, updates_per_batch=8, init_random_frames=512)
     for stage in ("H", "V"):
@@ -228,7 +222,8 @@ def test_report_has_the_adversary_table_curves_and_counterexamples(tmp_path):
 
 class GridRA(nn.Module):
     """Stage-RA networks that claim exactly the grid's RA set, with a constant control and no
-    disturbance (what :class:`~ras_torchrl.evaluate.SetEvaluator` reads of a stage's networks)."""
+    disturbance (what :class:`~ras_torchrl.verification.set_quality.SetEvaluator` reads of a stage's
+    networks)."""
 
     def __init__(self, ref, u: float):
         super().__init__()
@@ -248,7 +243,7 @@ class GridRA(nn.Module):
 def test_a_grid_score_counts_only_the_claims_the_policy_keeps():
     """With a grid, a stage's score is its IoU times the share of its claimed starts whose policy
     keeps the claim: the grid's own RA set scores 1 only with a policy that reaches T from it."""
-    from ras_torchrl.evaluate import SetEvaluator
+    from ras_torchrl.verification.set_quality import SetEvaluator
 
     ref = solve(DI, resolution=101, control_points=7, disturbance_points=5, tolerance=1e-4)
     for u in (3.0, -3.0):  # full thrust one way: T is reached from the starts on one side only

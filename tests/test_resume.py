@@ -4,16 +4,16 @@ from pathlib import Path
 
 import pytest
 import torch
-from omegaconf import OmegaConf
 
 from envs import get_problem
+from ras_torchrl.config import load_group
 from ras_torchrl.trainer import StageTrainer
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 
 
 def algo(updates: int, exact: bool):
-    cfg = OmegaConf.load(CONF / "algo" / "ddpg.yaml")
+    cfg = load_group(CONF / "algo" / "ddpg.yaml")
     cfg.network.actor_hidden, cfg.network.critic_hidden = [16], [32]
     cfg.collector.update(num_envs=8, frames_per_batch=64, updates_per_batch=4, init_random_frames=128)
     cfg.stages.H.update(updates=updates, batch_size=32, episode_steps=6)

@@ -8,7 +8,6 @@ from tensordict import TensorDict
 from torch import nn
 
 from envs import get_problem
-from ras_torchrl.adversaries import disturbance_vertices, sampled_worst_case
 from ras_torchrl.checkpoint import (
     CheckpointError,
     load_checkpoint,
@@ -22,6 +21,7 @@ from ras_torchrl.networks import StageNetworks
 from ras_torchrl.policy import SwitchingPolicy
 from ras_torchrl.reachability import scale_reach
 from ras_torchrl.targets import TargetRule, bellman_target, transform_hg
+from ras_torchrl.verification.attack import disturbance_vertices, sampled_worst_case
 
 NET = {"actor_hidden": [16], "critic_hidden": [32, 32], "activation": "silu"}
 

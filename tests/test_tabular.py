@@ -4,15 +4,15 @@ import math
 
 import pytest
 import torch
-from omegaconf import OmegaConf
 
 import envs
+from ras_torchrl.config import load_group
 from ras_torchrl.rollout import ras_task_success, reached_target, rollout
 from ras_torchrl.tabular import clbf, polygon, solve
 from ras_torchrl.tabular.bellman import TargetRule, backup, make_game
 from ras_torchrl.tabular.policies import GridSwitchingPolicy, value_at
 
-CFG = OmegaConf.load("conf/algo/tabular.yaml")
+CFG = load_group("conf/algo/tabular.yaml")
 
 
 @pytest.fixture(scope="session")

@@ -1,4 +1,4 @@
-"""Exact bounds on the VTOL's stage-H kernel (ras_torchrl/tabular/vtol_kernel.py)."""
+"""Exact bounds on the VTOL's stage-H kernel (ras_torchrl/verification/vtol_kernel.py)."""
 
 import numpy as np
 import pytest
@@ -6,7 +6,7 @@ import torch
 
 import envs
 from ras_torchrl.tabular import polygon
-from ras_torchrl.tabular import vtol_kernel as vk
+from ras_torchrl.verification import vtol_kernel as vk
 
 
 @pytest.fixture(scope="module")

@@ -37,7 +37,7 @@ import dataclasses
 
 import numpy as np
 
-from . import polygon
+from ..tabular import polygon
 
 # ------------------------------------------------------------------------------------------------
 # The other VTOLs, the building and the domain versus the target ball
