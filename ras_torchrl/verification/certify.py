@@ -1,0 +1,214 @@
+"""A sound certificate for part of a learned RAS set: a chain of grid cells (``stage=certify``).
+
+The sampling box is cut into a grid of cells. For every cell ``c``, :mod:`.bounds` gives a box
+``F(c)`` that contains ``f(x, pi_RAS(x), d)`` for every state ``x`` in ``c`` and every ``d`` in the
+disturbance box, through the problem's own ``step`` and the shipped switching policy (where the
+switch is not decided over a cell, both of its branches are bounded), and boxes containing
+``g`` and ``l`` over ``c``. Then, with ``cells(F(c))`` the cells that ``F(c)`` meets (none if it
+leaves the grid):
+
+- **stay**: ``S_0`` = the cells inside ``T ∩ C`` (``g > 0`` and ``l > 0`` on the whole cell);
+  ``S_{j+1} = {c in S_j : cells(F(c)) ⊆ S_j}``, down to its fixed point ``S*``. From a state in
+  ``S*`` the next state is in ``S*`` whatever the disturbance, so every trajectory from ``S*`` stays
+  in ``T ∩ C`` forever: the RAS task, done at once.
+- **reach**: ``R_0 = S*``; ``R_{k+1} = R_k ∪ {c : l > 0 on c, cells(F(c)) ⊆ R_k}``, up to its fixed
+  point ``R*``. By induction on ``k``, every trajectory from a state in ``R_k`` stays in ``C`` and is
+  in ``S*`` after at most ``k`` steps, then stays there: the RAS task, for every disturbance
+  sequence. ``R*`` is the certified set, and the number of rounds is the step bound.
+
+Both are greatest / least fixed points over finitely many cells, so they end. The certificate is
+about the discrete-time model as the environment steps it (the actions clipped to their boxes)
+and the networks evaluated in float64, their actions widened by ``action_margin`` of each box's
+half-width to cover their float32 evaluation too. It is sound wherever :mod:`.bounds` is; what it
+cannot decide (the bounds are first order, the cells finite) stays undecided, never certified.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import logging
+import math
+import time
+from collections.abc import Callable
+
+import torch
+
+from envs import Problem
+
+from ..progress import bar as progress_bar
+from .bounds import Box
+
+log = logging.getLogger(__name__)
+
+
+@dataclasses.dataclass
+class CellGrid:
+    """``shape`` cells (per state dimension) over the box ``[low, high]``; ``periodic``: the angle
+    dimensions (a box there is inside the grid whatever its ends, after ``wrap_angle``)."""
+
+    low: torch.Tensor
+    high: torch.Tensor
+    shape: tuple[int, ...]
+    periodic: tuple[int, ...] = ()
+
+    @classmethod
+    def over(cls, problem: Problem, cells: int) -> CellGrid:
+        """About ``cells`` cells over the sampling box, as many along every dimension."""
+        per = max(2, int(round(cells ** (1 / problem.state_dim))))
+        low, high = problem.sample_low.double(), problem.sample_high.double()
+        return cls(low, high, (per,) * problem.state_dim, tuple(problem.angle_dims))
+
+    @property
+    def width(self) -> torch.Tensor:
+        return (self.high - self.low) / torch.tensor(self.shape, dtype=torch.float64)
+
+    @property
+    def size(self) -> int:
+        return math.prod(self.shape)
+
+    @property
+    def cell_volume(self) -> float:
+        return float(self.width.prod())
+
+    def corners(self, flat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(lower, upper)`` corners ``[N, n]`` of the cells with flat indices ``flat``."""
+        idx = torch.stack(torch.unravel_index(flat, self.shape), dim=-1).double()
+        lower = self.low + idx * self.width
+        return lower, torch.minimum(lower + self.width, self.high)
+
+    def index_range(
+        self, lo: torch.Tensor, hi: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The cell-index range ``[first, last]`` per dimension that a box ``[lo, hi]`` meets, and
+        whether the box lies inside the grid at all."""
+        ends_inside = (lo >= self.low) & (hi <= self.high)
+        ends_inside[..., list(self.periodic)] = True
+        inside = ends_inside.all(-1)
+        top = torch.tensor(self.shape) - 1
+        first = torch.minimum(((lo - self.low) / self.width).floor().clamp(min=0).long(), top)
+        last = torch.minimum(((hi - self.low) / self.width).floor().clamp(min=0).long(), top)
+        return first, last, inside & torch.isfinite(lo).all(-1) & torch.isfinite(hi).all(-1)
+
+
+def all_inside(member: torch.Tensor, first: torch.Tensor, last: torch.Tensor) -> torch.Tensor:
+    """Whether every cell of each index range ``[first, last]`` (``[N, n]``) is in ``member``
+    (a boolean array of the grid's shape): one n-D summed-area table, ``2^n`` lookups per range."""
+    n = member.ndim
+    table = member.long()
+    for d in range(n):
+        table = table.cumsum(d)
+    table = torch.nn.functional.pad(table, [1, 0] * n)  # table[i + 1] = count of cells <= i
+    total = torch.zeros(len(first), dtype=torch.long)
+    for corner in itertools.product((0, 1), repeat=n):
+        idx = [last[:, d] + 1 if c else first[:, d] for d, c in enumerate(corner)]
+        sign = (-1) ** (n - sum(corner))
+        total += sign * table[tuple(idx)]
+    return total == (last - first + 1).prod(-1)
+
+
+@dataclasses.dataclass
+class CellBounds:
+    """What :func:`cell_bounds` knows of every cell: its image's index range, whether the image
+    is inside the grid, and whether the cell lies in ``T ∩ C`` / in ``C`` as a whole."""
+
+    first: torch.Tensor
+    last: torch.Tensor
+    image_inside: torch.Tensor
+    in_target_and_safe: torch.Tensor
+    safe: torch.Tensor
+
+
+def cell_bounds(
+    problem: Problem,
+    policy: Callable,
+    grid: CellGrid,
+    action_margin: float = 1e-5,
+    chunk: int = 65536,
+    progress=False,
+) -> CellBounds:
+    """:class:`CellBounds` of every cell of ``grid`` under ``policy`` (a torch function of the
+    state, evaluated on :class:`~.bounds.Box` inputs) and the whole disturbance box."""
+    d_low, d_high = problem.disturbance_low.double(), problem.disturbance_high.double()
+    half = (problem.control_high - problem.control_low).double() / 2
+    parts = []
+    bar = progress_bar(progress, total=grid.size, desc="certify: bounds per cell", leave=False)
+    with torch.no_grad():
+        for flat in torch.arange(grid.size).split(chunk):
+            lower, upper = grid.corners(flat)
+            n = len(flat)
+            x, d = Box.inputs((lower, upper), (d_low.expand(n, -1), d_high.expand(n, -1)))
+            u = policy(x)
+            c, G, r = u.aff if u.aff is not None else ((u.lo + u.hi) / 2, None, (u.hi - u.lo) / 2)
+            if G is None:
+                G = torch.zeros(*c.shape, x.aff[1].shape[-1], dtype=torch.float64)
+            u = Box.affine(c, G, r + action_margin * half)  # the float32 networks' actions too
+            nxt = problem.step(x, u, d)
+            g, l = problem.target_margin(x), problem.safety_margin(x)
+            first, last, inside = grid.index_range(nxt.lo, nxt.hi)
+            parts.append((first, last, inside, (g.lo > 0) & (l.lo > 0), l.lo > 0))
+            bar.update(len(flat))
+    bar.close()
+    return CellBounds(*(torch.cat(p) for p in zip(*parts)))
+
+
+def greatest_invariant(grid: CellGrid, b: CellBounds) -> tuple[torch.Tensor, int]:
+    """``S*``: the cells of ``T ∩ C`` whose image stays in the set, by elimination; and the rounds."""
+    member = b.in_target_and_safe.clone()
+    rounds = 0
+    while True:
+        keep = member & b.image_inside & all_inside(member.view(grid.shape), b.first, b.last)
+        rounds += 1
+        if torch.equal(keep, member):
+            return member, rounds
+        member = keep
+
+
+def least_reach(
+    grid: CellGrid, b: CellBounds, stay: torch.Tensor, max_rounds: int
+) -> tuple[torch.Tensor, int]:
+    """``R*``: ``S*`` and, round after round, the safe cells whose image lies in the set so far;
+    and the rounds that added cells (the step bound)."""
+    member = stay.clone()
+    for rounds in range(max_rounds):
+        new = ~member & b.safe & b.image_inside & all_inside(member.view(grid.shape), b.first, b.last)
+        if not new.any():
+            return member, rounds
+        member |= new
+    log.warning("certify: reach rounds capped at %d; the certified set may grow with more", max_rounds)
+    return member, max_rounds
+
+
+@dataclasses.dataclass
+class Certificate:
+    """The certified cells of a grid: ``stay`` (``S*``) and ``certified`` (``R*``, ``S*`` included),
+    flat over ``grid``; ``steps``: every certified start is in ``S*`` within this many steps."""
+
+    grid: CellGrid
+    stay: torch.Tensor
+    certified: torch.Tensor
+    steps: int
+    seconds: float
+
+    def contains(self, x: torch.Tensor) -> torch.Tensor:
+        """Whether each state of ``x [..., n]`` lies in a certified cell (``False`` off the grid)."""
+        g = self.grid
+        x = x.double()
+        idx = ((x - g.low) / g.width).floor().long()
+        on = ((idx >= 0) & (idx < torch.tensor(g.shape))).all(-1)
+        flat = torch.zeros(x.shape[:-1], dtype=torch.long)
+        for d, n in enumerate(g.shape):
+            flat = flat * n + idx[..., d].clamp(0, n - 1)
+        return on & self.certified[flat]
+
+
+def certify(
+    problem: Problem, policy: Callable, cells: int = 2**20, max_rounds: int = 10_000, progress=False, **kw
+) -> Certificate:
+    """The :class:`Certificate` of ``policy`` (``pi_RAS``) on about ``cells`` grid cells."""
+    start = time.perf_counter()
+    grid = CellGrid.over(problem, cells)
+    bounds = cell_bounds(problem, policy, grid, progress=progress, **kw)
+    stay, _ = greatest_invariant(grid, bounds)
+    certified, steps = least_reach(grid, bounds, stay, max_rounds)
+    return Certificate(grid, stay, certified, steps, time.perf_counter() - start)
