@@ -20,7 +20,7 @@ defaults:
   - tuned: ${algo}_${env}
   - experiment: null
 
-# which stages to run (algo=ddpg): H | V | RA | all (H, V, RA, eval, export) | eval | export
+# which stages to run (algo=ddpg): H | V | RA | all (H, V, RA, eval, export) | eval | export | certify
 stage: all
 seed: 0
 # set by the presets made for one problem (experiment=vtol_fast, paper_vtol, paper_harvester):
@@ -94,6 +94,18 @@ export:
   # largest |difference| accepted; beyond it the export fails (figures in export.json). 1e-4 lies
   # between float32 rounding and what an export bug gives (measurements: docs/usage.md, "Export")
   tolerance: 1.0e-4
+
+# stage=certify: a sound certificate for part of the learned RAS set, the grid cells of the sampling
+# box from which pi_RAS does the RAS task against every disturbance sequence, as the environment
+# steps (ras_torchrl/verification/certify.py; the proof: docs/certification.md). Writes
+# <run dir>/certificate/ and the certificate_* figures of metrics.json
+certify:
+  cells: 262144          # grid cells over the sampling box, as many along every state dimension
+  max_rounds: 10000      # cap on the reach rounds (each round adds the cells one step further out)
+  action_margin: 1.0e-5  # actions widened by this share of their box's half-width (float32 networks)
+  samples: 200000        # uniform states that measure the certified share of the learned set
+  max_dim: 6             # a problem with more state dimensions is refused (the grid grows as cells^n)
+  after_all: false       # true: stage=all ends with certify (minutes on 2-D problems, more above)
 
 hydra:
   run:

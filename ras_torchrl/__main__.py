@@ -44,7 +44,7 @@ def resolve_slice(cfg: DictConfig, problem: envs.Problem) -> None:
 def config_name(cfg: DictConfig, run_dir: Path) -> str:
     """``config.yaml``, except for ``stage=eval`` / ``export`` in a run directory that has one (the
     training config is kept): ``config_<stage>.yaml``."""
-    if cfg.get("stage") in ("eval", "export") and (run_dir / "config.yaml").is_file():
+    if cfg.get("stage") in ("eval", "export", "certify") and (run_dir / "config.yaml").is_file():
         return f"config_{cfg.stage}.yaml"
     return "config.yaml"
 

@@ -224,6 +224,16 @@ class ExportConfig:
 
 
 @dataclass
+class CertifyConfig:
+    cells: int = MISSING
+    max_rounds: int = MISSING
+    action_margin: float = MISSING
+    samples: int = MISSING
+    max_dim: int = MISSING
+    after_all: bool = MISSING
+
+
+@dataclass
 class RunConfig:
     env: Any = MISSING
     algo: Any = MISSING
@@ -241,6 +251,7 @@ class RunConfig:
     v_checkpoint: str | None = MISSING
     ra_checkpoint: str | None = MISSING
     export: ExportConfig = MISSING
+    certify: CertifyConfig = MISSING
 
 
 #: ``(group, name) -> schema``: the names the yaml files' ``defaults`` lists use
@@ -285,7 +296,13 @@ PLANS = {
     "all": ["H", "V", "RA", "eval", "export"],
     "eval": ["eval"],
     "export": ["export"],
+    "certify": ["certify"],
 }
+
+
+def plan(cfg: DictConfig) -> list[str]:
+    """The steps of ``stage=`` in order (``stage=all`` with ``certify.after_all``: and certify)."""
+    return PLANS[cfg.stage] + (["certify"] if cfg.stage == "all" and cfg.certify.after_all else [])
 
 
 def check_known_keys(node: Any, where: str = "") -> None:
@@ -311,11 +328,13 @@ def validate(cfg: DictConfig) -> None:
     progress.check(cfg.progress_bar)
     if cfg.get("threads") is not None and cfg.threads < 1:
         raise ValueError(f"threads must be a positive integer or null (torch's default), got {cfg.threads!r}")
-    TimeBudget(cfg.budget.minutes, cfg.budget.shares, PLANS[cfg.stage])  # its own checks
+    TimeBudget(cfg.budget.minutes, cfg.budget.shares, plan(cfg))  # its own checks
     if cfg.algo.name == "ddpg":
         validate_ddpg(cfg.algo)
     validate_eval(cfg.eval)
     check_formats(cfg.export.formats)
+    _at_least({f"certify.{k}": cfg.certify[k] for k in ("cells", "max_rounds", "samples", "max_dim")}, 1)
+    _at_least({"certify.action_margin": cfg.certify.action_margin}, 0)
     if cfg.export.check_states < 2 or not cfg.export.tolerance > 0:
         raise ValueError("export.check_states must be >= 2 and export.tolerance > 0")
     if cfg.logger.name == "wandb" and cfg.logger.mode not in WANDB_MODES:

@@ -52,11 +52,18 @@ def learned_sets_figure(
     reference: dict[str, Callable[[torch.Tensor], torch.Tensor]] | None = None,
     title: str = "",
     device="cpu",
+    filled: dict[str, tuple[Callable[[torch.Tensor], torch.Tensor], str]] | None = None,
 ) -> None:
     """Contours of ``sets`` (name -> membership function of states) on a slice through ``point``;
-    the ``reference`` sets (same form, e.g. the tabular solution's) are drawn dashed."""
+    the ``reference`` sets (same form, e.g. the tabular solution's) are drawn dashed, the
+    ``filled`` ones (name -> (membership, colour), e.g. certified cells) as shaded regions."""
     fig, ax = plt.subplots(figsize=(7, 5.5), constrained_layout=True)
-    a, b, x = draw_regions(ax, problem, point, dims)
+    a, b, x = draw_regions(ax, problem, point, dims, resolution=401 if filled else 201)
+    for name, (member, color) in (filled or {}).items():
+        mask = member(x.to(device)).float().cpu().numpy().T
+        if mask.max() > 0:
+            ax.contourf(a, b, mask, levels=[0.5, 1.5], colors=[color], alpha=0.45)
+        ax.fill([], [], color=color, alpha=0.45, label=name)
     layers = [(sets, "-", "learned"), (reference or {}, "--", "grid")]
     with torch.no_grad():
         for members, style, origin in layers:

@@ -20,13 +20,14 @@ from envs import Problem
 from .budget import TimeBudget
 from .checkpoint import (
     CheckpointError,
+    atomic_write,
     load_checkpoint,
     load_stage,
     resolve_stage_checkpoint,
     stage_checkpoint_path,
     write_json,
 )
-from .config import PLANS, validate_eval
+from .config import plan, validate_eval
 from .export import export_policy
 from .figures import learned_sets_figure
 from .logger import make_logger
@@ -35,17 +36,24 @@ from .report import write_report
 from .stages import STAGES
 from .trainer import StageTrainer, check_resumable
 from .verification.best_response import BestResponseSettings
+from .verification.certify import certify, summarize
 from .verification.claims import evaluate_claims
 from .verification.falsifier import GradientSettings
 from .verification.grid_reference import grid_sets, learned_values_on_grid
 from .verification.set_quality import SetEvaluator
 
 log = logging.getLogger(__name__)
+#: the figures of ``certificate.json`` that ``metrics.json`` holds too (as ``certificate_<name>``)
+CERTIFICATE_METRICS = ("certified_fraction", "certified_volume", "undecided_volume", "falsified_volume",
+                       "learned_volume", "step_bound", "cells", "seconds")  # fmt: skip
 
 #: the steps of a plan that train (and checkpoint) a stage
 TRAINED = tuple(STAGES)
 #: the finished stages a step of a plan needs (from this run, an earlier step, or *_checkpoint=)
-NEEDS = {**{s.name: s.needs for s in STAGES.values()}, "eval": ("H", "V"), "export": ("H", "V")}
+NEEDS = {
+    **{s.name: s.needs for s in STAGES.values()},
+    **dict.fromkeys(("eval", "export", "certify"), ("H", "V")),
+}
 #: the metric a run returns to Hydra per stage, the objective of sweepers (hydra/sweeper=ras_optuna)
 OBJECTIVES = {**{s: f"score_{s}" for s in STAGES}, "all": "score_V", "eval": "ras_accuracy"}
 
@@ -73,17 +81,23 @@ class Pipeline:
         """Before any work: every finished stage the plan needs is there and fits the problem, and
         nothing is lost (a stage whose checkpoints the run directory holds is continued with
         ``resume=true``, never retrained over, and only for the problem it was trained on)."""
-        steps = PLANS[self.cfg.stage]
+        steps = plan(self.cfg)
+        p, most = self.problem, self.cfg.certify.max_dim
+        if "certify" in steps and p.state_dim > most:
+            raise ValueError(
+                f"stage certify: {p.name} has {p.state_dim} state dimensions, more than certify.max_dim="
+                f"{most}: a grid of cells cannot cover it (docs/certification.md, 'Scale')"
+            )
         for i, step in enumerate(steps):  # what no earlier step of the plan trains must exist now
             for need in NEEDS.get(step, ()):
                 if need not in steps[:i]:
                     self._load(need, f"stage {step}", only_check=True)
         if "eval" in steps and self.cfg.get("ra_checkpoint"):  # asked for by name: it must be there
             self._load("RA", "stage eval (ra_checkpoint=)", only_check=True)
-        plan = [s for s in steps if s in TRAINED]
+        trained = [s for s in steps if s in TRAINED]
         held = [
             s
-            for s in plan
+            for s in trained
             if any(stage_checkpoint_path(self.run_dir, s, w).is_file() for w in ("last", "best"))
         ]
         if held and not self.cfg.resume:
@@ -101,7 +115,7 @@ class Pipeline:
                     "hydra.run.dir (nothing was overwritten)"
                 )
             check_resumable(load_checkpoint(last, self.problem, stage), self.cfg.algo, stage)
-        if self.cfg.resume and plan and not any((self.run_dir / "checkpoints").glob("*.pt")):
+        if self.cfg.resume and trained and not any((self.run_dir / "checkpoints").glob("*.pt")):
             # a mistyped directory, or a run (or a sweep's job) stopped before its first checkpoint
             log.warning("resume=true, but %s holds no checkpoints: this is a new run", self.run_dir)
 
@@ -263,25 +277,79 @@ class Pipeline:
         write_report(self.run_dir, self.problem, self.cfg, self.metrics, counterexamples)
         log.info("eval: report written to %s", self.run_dir / "report.md")
 
+    def switching_policy(self, step: str) -> tuple[SwitchingPolicy, dict]:
+        """``pi_RAS`` of the stage-H and stage-V checkpoints (both checked before either is built)
+        for ``step``, and their paths."""
+        for stage in NEEDS[step]:
+            self._load(stage, f"stage {step}", only_check=True)
+        h_nets, h_ckpt = self._load("H", f"stage {step}")
+        v_nets, v_ckpt = self._load("V", f"stage {step}")
+        policy = SwitchingPolicy(self.problem, h_nets, v_nets, v_ckpt["hg_threshold"])
+        return policy, {"H": h_ckpt["path"], "V": v_ckpt["path"]}
+
     def export(self) -> None:
         """``export/``: ``pi_RAS`` and the H / V values as ONNX and ``torch.export`` files, each checked
         against the Python policy (:func:`ras_torchrl.export.export_policy`)."""
-        for stage in NEEDS["export"]:  # before any work
-            self._load(stage, "stage export", only_check=True)
-        h_nets, h_ckpt = self._load("H", "stage export")
-        v_nets, v_ckpt = self._load("V", "stage export")
+        policy, sources = self.switching_policy("export")
         e = self.cfg.export
         start = time.perf_counter()
         export_policy(
-            SwitchingPolicy(self.problem, h_nets, v_nets, v_ckpt["hg_threshold"]),
+            policy,
             self.run_dir / "export",
             tuple(e.formats),
             e.check_states,
             e.tolerance,
             self.cfg.seed,
-            sources={"H": h_ckpt["path"], "V": v_ckpt["path"]},
+            sources=sources,
         )
         log.info("export: written in %.1f s", time.perf_counter() - start)
+
+    def certify(self) -> None:
+        """``certificate/``: the grid cells from which ``pi_RAS`` provably does the RAS task
+        (:mod:`ras_torchrl.verification.certify`), ``certificate.json``, ``boxes.npz``, their figure,
+        and the ``certificate_*`` figures of ``metrics.json`` (and ``report.md``)."""
+        c, p = self.cfg.certify, self.problem
+        policy, sources = self.switching_policy("certify")
+        policy = policy.to("cpu").double()
+        log.info("certify: about %d cells over the sampling box of %s", c.cells, p.name)
+        cert = certify(p, policy, c.cells, c.max_rounds, self.cfg.progress_bar, action_margin=c.action_margin)
+        found = self.run_dir / "counterexamples.pt"
+        counterexamples = torch.load(found, weights_only=True) if found.is_file() else None
+        failures = (
+            None if counterexamples is None else torch.cat([f["x0"] for f in counterexamples["ras"].values()])
+        )
+        v = policy.v_nets.value()
+        samples = p.sample(c.samples, generator=torch.Generator().manual_seed(self.cfg.seed)).double()
+        summary, lower, upper, status = summarize(cert, lambda x: v(x).squeeze(-1) > 0, samples, failures)
+        out = self.run_dir / "certificate"
+        out.mkdir(exist_ok=True)
+        write_json(
+            out / "certificate.json",
+            {"problem": p.name, **summary, "action_margin": c.action_margin, "sources": sources},
+        )
+        atomic_write(
+            out / "boxes.npz",
+            lambda f: np.savez(f, lower=lower.numpy(), upper=upper.numpy(), status=status.numpy()),
+        )
+        point, dims = list(self.cfg.env.slice.point), tuple(self.cfg.env.slice.dims)
+        learned_sets_figure(
+            p,
+            {"AS": lambda x: policy.hg(x.double()) > 0, "RAS": lambda x: v(x.double()).squeeze(-1) > 0},
+            out / "certificate.png",
+            point,
+            dims,
+            title=f"{p.name}: certified cells ({summary['certified_fraction']:.3f} of the learned RAS set)",
+            filled={"certified": (cert.contains, "tab:blue")},
+        )
+        self.save_metrics({f"certificate_{k}": summary[k] for k in CERTIFICATE_METRICS})
+        log.info(
+            "certify: %.3f of the learned RAS set certified (step bound %d) in %.1f s",
+            summary["certified_fraction"],
+            cert.steps,
+            cert.seconds,
+        )
+        if (self.run_dir / "report.md").is_file():
+            write_report(self.run_dir, p, self.cfg, self.metrics, counterexamples)
 
     def grid_ras_set(self):
         """Membership of the grid's RAS set (``V > 0``) at any state on 2-D problems, else ``None``."""
@@ -321,10 +389,10 @@ class Pipeline:
         with make_logger(
             self.cfg.logger, self.run_dir, exp_name, hparams, resume=self.cfg.resume, **(identity or {})
         ) as logger:
-            budget = TimeBudget(self.cfg.budget.minutes, self.cfg.budget.shares, PLANS[self.cfg.stage])
+            budget = TimeBudget(self.cfg.budget.minutes, self.cfg.budget.shares, plan(self.cfg))
             if budget.minutes is not None:
                 self.reference()  # the grid reference counts against the budget, before any allotment
-            for stage in PLANS[self.cfg.stage]:
+            for stage in plan(self.cfg):
                 seconds = budget.allot(stage)
                 if seconds is not None:
                     self.save_metrics(budget.metrics())
@@ -332,6 +400,8 @@ class Pipeline:
                     self.evaluate(seconds)
                 elif stage == "export":
                     self.export()
+                elif stage == "certify":
+                    self.certify()
                 else:
                     self.train_stage(stage, logger, seconds)
             if budget.minutes is not None:

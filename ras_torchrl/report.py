@@ -315,6 +315,7 @@ def write_report(run_dir, problem: Problem, cfg, metrics: dict, counterexamples:
             f"Learned sets on the slice through {point} (dims {list(dims)}).",
             "",
         ]
+    out += certificate_lines(metrics, run_dir)
     out += ["### Learning curves", ""]
     if curves_figure(log_dirs, run_dir / "curves.png"):
         out += ["![learning curves](curves.png)", ""]
@@ -326,6 +327,27 @@ def write_report(run_dir, problem: Problem, cfg, metrics: dict, counterexamples:
     path = run_dir / "report.md"
     path.write_text("\n".join(out))
     return path
+
+
+def certificate_lines(metrics: dict, run_dir: Path) -> list[str]:
+    """``stage=certify``'s result (``certificate/``), when it ran."""
+    if "certificate_certified_fraction" not in metrics:
+        return []
+    m = {k.removeprefix("certificate_"): v for k, v in metrics.items() if k.startswith("certificate_")}
+    out = [
+        "### Certified",
+        "",
+        f"A sound certificate (docs/certification.md) covers {fmt(m['certified_fraction'])} of the learned "
+        f"RAS set: every state of its {fmt(m['certified_volume'])} of certified volume does the RAS task "
+        f"against every disturbance sequence, reaching the certified invariant set within {m['step_bound']} "
+        f"steps. Undecided inside the learned set: {fmt(m['undecided_volume'])}; falsified (cells holding a "
+        f"counterexample): {fmt(m['falsified_volume'])}; {m['cells']} cells, {m['seconds']:.0f} s. Boxes and "
+        "levels: `certificate/`.",
+        "",
+    ]
+    if (run_dir / "certificate" / "certificate.png").is_file():
+        out += ["![certified cells](certificate/certificate.png)", ""]
+    return out
 
 
 def failure_lines(

@@ -80,7 +80,7 @@ def test_every_binary_bound_holds_its_values(name, affine):
     assert_holds(f(x[..., 0], x[..., 1]), f(pts[..., 0], pts[..., 1]), name)
 
 
-@pytest.mark.parametrize("problem", ["double_integrator", "harvester", "dubins"])
+@pytest.mark.parametrize("problem", ["double_integrator", "harvester", "vtol", "dubins"])
 def test_networks_composed_with_the_dynamics_are_bounded(problem):
     """The stage value at the next state, ``W(f(x, pi(x), d))``, and the margins, over cells of
     the sampling box and the whole disturbance box, hold every sampled value (fresh networks)."""

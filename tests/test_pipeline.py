@@ -114,6 +114,18 @@ def test_stage_all_writes_checkpoints_metrics_and_grid_values(tmp_path):
 
     assert OmegaConf.load(tmp_path / "config.yaml").stage == "all"
     assert OmegaConf.load(tmp_path / "config_export.yaml").stage == "export"
+    # stage=certify in the run directory: the certificate's files, metrics and report section
+    run([*TINY, "stage=certify", "certify.cells=4096", "certify.samples=5000", f"hydra.run.dir={tmp_path}"])
+    cert = json.loads((tmp_path / "certificate" / "certificate.json").read_text())
+    assert cert["cells_per_dim"] == [64, 64] and 0 <= cert["certified_fraction"] <= 1
+    boxes = np.load(tmp_path / "certificate" / "boxes.npz")
+    assert set(np.unique(boxes["status"])) <= {-1, 0, 1} and (boxes["lower"] < boxes["upper"]).all()
+    assert np.isclose((boxes["status"] == 1).sum() * 100 / 4096, cert["certified_volume"])
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["certificate_certified_fraction"] == cert["certified_fraction"]
+    assert "### Certified" in (tmp_path / "report.md").read_text()
+    assert (tmp_path / "certificate" / "certificate.png").is_file()
+    assert OmegaConf.load(tmp_path / "config_certify.yaml").stage == "certify"
     # the switching policy, rebuilt from the run directory, acts on the env's TensorDicts
     problem = get_problem("double_integrator")
     pi = SwitchingPolicy.from_run_dir(problem, tmp_path)
@@ -490,6 +502,7 @@ def test_stage_eval_checks_its_inputs_before_any_work(tmp_path):
         (["stage=X"], "unknown stage 'X'"),
         (["threads=-1"], "threads must be a positive integer or null"),
         (["experiment=vtol_fast", "env=harvester"], "experiment=vtol_fast is a preset for env=vtol"),
+        (["env=vtol", "stage=certify"], "vtol has 18 state dimensions, more than certify.max_dim=6"),
     ],
 )
 def test_bad_config_on_the_command_line_exits_with_the_message(tmp_path, overrides, message):

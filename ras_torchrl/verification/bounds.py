@@ -259,9 +259,17 @@ def rsub(a, b, alpha=1):
 
 
 def mul(a, b):
+    if a is b:  # x * x: a square, never negative
+        return power(a, 2)
     (al, ah), (bl, bh) = ends(a), ends(b)
     products = torch.stack(torch.broadcast_tensors(al * bl, al * bh, ah * bl, ah * bh))
     return Box(products.amin(0), products.amax(0), widen=True)
+
+
+def sqrt(x):
+    """On the domain of sqrt: a lower end below 0 (an over-approximated square) counts as 0."""
+    lo, hi = ends(x)
+    return Box(torch.sqrt(lo.clamp(min=0)), torch.sqrt(hi.clamp(min=0)), widen=True)
 
 
 def reciprocal(x):
@@ -450,9 +458,9 @@ T, TF = torch.Tensor, torch
 SHAPE_OPS = {
     T.movedim: torch.movedim, TF.movedim: torch.movedim, T.unsqueeze: torch.unsqueeze,
     TF.unsqueeze: torch.unsqueeze, T.squeeze: torch.squeeze, TF.squeeze: torch.squeeze,
-    T.reshape: torch.reshape, TF.reshape: torch.reshape, T.view: T.view, T.expand: T.expand,
+    T.reshape: T.reshape, TF.reshape: torch.reshape, T.view: T.view, T.expand: T.expand,
     T.expand_as: T.expand_as, T.broadcast_to: torch.broadcast_to, TF.broadcast_to: torch.broadcast_to,
-    T.transpose: torch.transpose, TF.transpose: torch.transpose, T.permute: torch.permute,
+    T.transpose: torch.transpose, TF.transpose: torch.transpose, T.permute: T.permute,
     TF.permute: torch.permute, T.flatten: torch.flatten, TF.flatten: torch.flatten,
     T.__getitem__: T.__getitem__, T.index_select: torch.index_select, TF.index_select: torch.index_select,
     T.clone: torch.clone, TF.clone: torch.clone, T.contiguous: T.contiguous, T.detach: T.detach,
@@ -471,7 +479,8 @@ RULES: dict = {
     T.__pow__: power, TF.pow: power, T.pow: power, TF.square: square, T.square: square,
     TF.minimum: minimum, T.minimum: minimum, TF.maximum: maximum, T.maximum: maximum,
     TF.clamp: clamp, T.clamp: clamp, TF.clip: clamp, T.clip: clamp, TF.hypot: hypot, T.hypot: hypot,
-    TF.sin: sin, T.sin: sin, TF.cos: cos, T.cos: cos, TF.remainder: remainder, T.remainder: remainder,
+    TF.sqrt: sqrt, T.sqrt: sqrt, TF.sin: sin, T.sin: sin, TF.cos: cos, T.cos: cos,
+    TF.remainder: remainder, T.remainder: remainder,
     T.__mod__: remainder, F.linear: linear, TF.baddbmm: baddbmm, TF.where: where, T.where: where,
     T.__ge__: _compare(True, False), TF.ge: _compare(True, False), T.__gt__: _compare(True, True),
     TF.gt: _compare(True, True), T.__le__: _compare(False, False), TF.le: _compare(False, False),
@@ -483,7 +492,7 @@ RULES: dict = {
     TF.mean: _increasing(torch.mean),
     T.mean: _increasing(torch.mean), TF.amin: _increasing(torch.amin), T.amin: _increasing(torch.amin),
     TF.amax: _increasing(torch.amax), T.amax: _increasing(torch.amax),
-    **{f: _increasing(op) for op in (torch.tanh, torch.sigmoid, torch.exp, torch.log, torch.sqrt,
+    **{f: _increasing(op) for op in (torch.tanh, torch.sigmoid, torch.exp, torch.log,
        torch.sinh, torch.asinh, torch.atan, torch.expm1, torch.log1p, torch.relu)
        for f in (getattr(TF, op.__name__), getattr(T, op.__name__))},
     F.relu: _increasing(torch.relu), F.elu: _increasing(F.elu), F.softplus: _increasing(F.softplus),

@@ -37,7 +37,7 @@ import torch
 from envs import Problem
 
 from ..progress import bar as progress_bar
-from .bounds import Box
+from .bounds import Box, UnboundedOperation
 
 log = logging.getLogger(__name__)
 
@@ -119,6 +119,17 @@ class CellBounds:
     safe: torch.Tensor
 
 
+def _widened(u: Box, margin: torch.Tensor, x: Box) -> Box:
+    """The actions ``u`` with ``margin`` more radius (the float32 networks' actions too), keeping
+    their affine form in ``x``'s generators where they have one."""
+    if u.aff is None:
+        c, r = (u.lo + u.hi) / 2, (u.hi - u.lo) / 2
+        G = torch.zeros(*c.shape, x.aff[1].shape[-1], dtype=torch.float64)
+    else:
+        c, G, r = u.aff
+    return Box.affine(c, G, r + margin)
+
+
 def cell_bounds(
     problem: Problem,
     policy: Callable,
@@ -138,13 +149,12 @@ def cell_bounds(
             lower, upper = grid.corners(flat)
             n = len(flat)
             x, d = Box.inputs((lower, upper), (d_low.expand(n, -1), d_high.expand(n, -1)))
-            u = policy(x)
-            c, G, r = u.aff if u.aff is not None else ((u.lo + u.hi) / 2, None, (u.hi - u.lo) / 2)
-            if G is None:
-                G = torch.zeros(*c.shape, x.aff[1].shape[-1], dtype=torch.float64)
-            u = Box.affine(c, G, r + action_margin * half)  # the float32 networks' actions too
-            nxt = problem.step(x, u, d)
-            g, l = problem.target_margin(x), problem.safety_margin(x)
+            try:
+                u = policy(x)
+                nxt = problem.step(x, _widened(u, half * action_margin, x), d)
+                g, l = problem.target_margin(x), problem.safety_margin(x)
+            except UnboundedOperation as exc:
+                raise UnboundedOperation(f"{type(problem).__name__} cannot be certified: {exc}") from None
             first, last, inside = grid.index_range(nxt.lo, nxt.hi)
             parts.append((first, last, inside, (g.lo > 0) & (l.lo > 0), l.lo > 0))
             bar.update(len(flat))
@@ -196,10 +206,8 @@ class Certificate:
         x = x.double()
         idx = ((x - g.low) / g.width).floor().long()
         on = ((idx >= 0) & (idx < torch.tensor(g.shape))).all(-1)
-        flat = torch.zeros(x.shape[:-1], dtype=torch.long)
-        for d, n in enumerate(g.shape):
-            flat = flat * n + idx[..., d].clamp(0, n - 1)
-        return on & self.certified[flat]
+        clamped = torch.minimum(idx.clamp(min=0), torch.tensor(g.shape) - 1)
+        return on & self.certified[_flat_index(clamped, g.shape)]
 
 
 def certify(
@@ -212,3 +220,64 @@ def certify(
     stay, _ = greatest_invariant(grid, bounds)
     certified, steps = least_reach(grid, bounds, stay, max_rounds)
     return Certificate(grid, stay, certified, steps, time.perf_counter() - start)
+
+
+class SoundnessError(RuntimeError):
+    """A certified cell holds a start that a rollout falsified: a bug in the bounds, never a result."""
+
+
+#: the cell statuses of ``boxes.npz``
+CERTIFIED, UNDECIDED, FALSIFIED = 1, 0, -1
+
+
+def summarize(
+    cert: Certificate, learned: Callable, samples: torch.Tensor, failures: torch.Tensor | None
+) -> tuple:
+    """``(summary, lower, upper, status)``: the figures of ``certificate.json`` and the cells of
+    ``boxes.npz`` (certified; undecided: not certified, centre in the learned set ``learned``;
+    falsified: holding a start of ``failures``, the run's counterexamples).
+
+    ``certified_fraction``: the share of the ``samples`` (uniform states) in the learned set that
+    lie in certified cells. Raises :class:`SoundnessError` if a certified cell holds a failure."""
+    g = cert.grid
+    flat = torch.arange(g.size)
+    lower, upper = g.corners(flat)
+    status = torch.full((g.size,), UNDECIDED - 2, dtype=torch.int8)  # -2: outside the learned set
+    centre_in = torch.cat([learned((lo + hi) / 2) for lo, hi in zip(lower.split(65536), upper.split(65536))])
+    status[centre_in] = UNDECIDED
+    status[cert.certified] = CERTIFIED
+    if failures is not None and len(failures):
+        hit = failures.double()
+        bad = cert.contains(hit)
+        if bad.any():
+            raise SoundnessError(
+                f"{int(bad.sum())} counterexample starts lie in certified cells, e.g. "
+                f"{hit[bad][0].tolist()}: the bounds are unsound somewhere (please report it)"
+            )
+        idx = ((hit - g.low) / g.width).floor().long()
+        keep = ((idx >= 0) & (idx < torch.tensor(g.shape))).all(-1)
+        status[_flat_index(idx[keep], g.shape)] = FALSIFIED
+    inside = learned(samples)
+    cells = status >= FALSIFIED
+    summary = {
+        "certified_fraction": float(cert.contains(samples[inside]).float().mean()) if inside.any() else 0.0,
+        "certified_volume": int((status == CERTIFIED).sum()) * g.cell_volume,
+        "stay_volume": int(cert.stay.sum()) * g.cell_volume,
+        "undecided_volume": int((status == UNDECIDED).sum()) * g.cell_volume,
+        "falsified_volume": int((status == FALSIFIED).sum()) * g.cell_volume,
+        "learned_volume": float(inside.float().mean()) * float((g.high - g.low).prod()),
+        "step_bound": cert.steps,
+        "cells": g.size,
+        "cells_per_dim": list(g.shape),
+        "boxes": int(cells.sum()),
+        "seconds": cert.seconds,
+    }
+    return summary, lower[cells], upper[cells], status[cells]
+
+
+def _flat_index(idx: torch.Tensor, shape) -> torch.Tensor:
+    """Row-major flat indices of cell indices ``idx [..., n]``."""
+    flat = torch.zeros(idx.shape[:-1], dtype=torch.long)
+    for d, n in enumerate(shape):
+        flat = flat * n + idx[..., d]
+    return flat

@@ -1,0 +1,54 @@
+"""How much of a learned RAS set the grid certificate covers, and at what cost, by grid size.
+
+    python benchmarks/certify_scale.py RUN_DIR [--env double_integrator] [--cells 65536 262144 1048576]
+
+``RUN_DIR``: a trained run (its best stage-H and stage-V checkpoints; ``env=custom`` problems:
+``--problem module:Class``). For each grid size, ``stage=certify``'s algorithm
+(``ras_torchrl/verification/certify.py``) on ``pi_RAS``: the certified share of the learned set
+(200,000 uniform states), the volumes of the invariant set and of the certified set, the step
+bound, and the seconds. Torch's threads (``--threads`` to set them).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import torch
+
+import envs
+from ras_torchrl.policy import SwitchingPolicy
+from ras_torchrl.verification.certify import certify
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("run_dir")
+    parser.add_argument("--env", default="double_integrator")
+    parser.add_argument("--problem", default=None, help="module:Class for env=custom")
+    parser.add_argument("--cells", type=int, nargs="+", default=[4**7, 4**8, 4**9, 4**10])
+    parser.add_argument("--threads", type=int, default=None)
+    args = parser.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    problem = envs.problem_from_config(args.env, args.problem, {})
+    policy = SwitchingPolicy.from_run_dir(problem, args.run_dir).double()
+    v = policy.v_nets.value()
+    x = problem.sample(200_000, generator=torch.Generator().manual_seed(0)).double()
+    with torch.no_grad():
+        inside = x[v(x).squeeze(-1) > 0]
+    print(f"{problem.name}, torch {torch.__version__}, {torch.get_num_threads()} threads")
+    print(f"{'cells':>9} {'per dim':>8} {'certified share':>16} {'stay volume':>12} {'certified volume':>17} "
+          f"{'step bound':>10} {'seconds':>8}")  # fmt: skip
+    for cells in args.cells:
+        cert = certify(problem, policy, cells)
+        share = float(cert.contains(inside).float().mean()) if len(inside) else 0.0
+        vol = cert.grid.cell_volume
+        print(
+            f"{cert.grid.size:>9} {cert.grid.shape[0]:>8} {share:>16.3f} {int(cert.stay.sum()) * vol:>12.3f} "
+            f"{int(cert.certified.sum()) * vol:>17.3f} {cert.steps:>10} {cert.seconds:>8.1f}",
+            flush=True,
+        )
+
+
+if __name__ == "__main__":
+    main()
