@@ -105,6 +105,7 @@ certify:
   action_margin: 1.0e-5  # actions widened by this share of their box's half-width (float32 networks)
   samples: 200000        # uniform states that measure the certified share of the learned set
   max_dim: 6             # a problem with more state dimensions is refused (the grid grows as cells^n)
+  minutes: null          # stop bounding cells after this long: the cells left stay undecided
   after_all: false       # true: stage=all ends with certify (minutes on 2-D problems, more above)
 
 hydra:

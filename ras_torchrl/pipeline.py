@@ -312,7 +312,9 @@ class Pipeline:
         policy, sources = self.switching_policy("certify")
         policy = policy.to("cpu").double()
         log.info("certify: about %d cells over the sampling box of %s", c.cells, p.name)
-        cert = certify(p, policy, c.cells, c.max_rounds, self.cfg.progress_bar, action_margin=c.action_margin)
+        cert = certify(
+            p, policy, c.cells, c.max_rounds, self.cfg.progress_bar, c.minutes, action_margin=c.action_margin
+        )
         found = self.run_dir / "counterexamples.pt"
         counterexamples = torch.load(found, weights_only=True) if found.is_file() else None
         failures = (

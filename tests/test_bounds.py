@@ -181,3 +181,9 @@ def test_cells_cover_the_sampling_box():
     assert math.isclose(
         grid.cell_volume * grid.size, float((p.sample_high - p.sample_low).prod()), rel_tol=1e-6
     )
+
+
+def test_out_of_time_cells_are_never_certified():
+    p = get_problem("double_integrator")
+    cert = certify(p, LinearFeedback(p), cells=64**2, minutes=0.0)
+    assert cert.bounded == 0 and not cert.certified.any() and not cert.stay.any()

@@ -117,6 +117,7 @@ class CellBounds:
     image_inside: torch.Tensor
     in_target_and_safe: torch.Tensor
     safe: torch.Tensor
+    bounded: int  #: the cells bounded (all, unless the time ran out)
 
 
 def _widened(u: Box, margin: torch.Tensor, x: Box) -> Box:
@@ -135,17 +136,27 @@ def cell_bounds(
     policy: Callable,
     grid: CellGrid,
     action_margin: float = 1e-5,
-    chunk: int = 65536,
+    chunk: int = 16384,
     progress=False,
+    deadline: float | None = None,
 ) -> CellBounds:
     """:class:`CellBounds` of every cell of ``grid`` under ``policy`` (a torch function of the
-    state, evaluated on :class:`~.bounds.Box` inputs) and the whole disturbance box."""
+    state, evaluated on :class:`~.bounds.Box` inputs) and the whole disturbance box. Past
+    ``deadline`` (a ``time.monotonic()`` value) the cells left unbounded can be in no set."""
     d_low, d_high = problem.disturbance_low.double(), problem.disturbance_high.double()
     half = (problem.control_high - problem.control_low).double() / 2
-    parts = []
+    parts, bounded = [], 0
     bar = progress_bar(progress, total=grid.size, desc="certify: bounds per cell", leave=False)
     with torch.no_grad():
         for flat in torch.arange(grid.size).split(chunk):
+            if deadline is not None and time.monotonic() > deadline:
+                log.warning(
+                    "certify: out of time after %d of %d cells; the rest stay undecided", flat[0], grid.size
+                )
+                none = torch.zeros(len(flat), dtype=torch.bool)
+                zero = torch.zeros(len(flat), grid.low.numel(), dtype=torch.long)
+                parts.append((zero, zero, none, none, none))
+                continue
             lower, upper = grid.corners(flat)
             n = len(flat)
             x, d = Box.inputs((lower, upper), (d_low.expand(n, -1), d_high.expand(n, -1)))
@@ -157,9 +168,10 @@ def cell_bounds(
                 raise UnboundedOperation(f"{type(problem).__name__} cannot be certified: {exc}") from None
             first, last, inside = grid.index_range(nxt.lo, nxt.hi)
             parts.append((first, last, inside, (g.lo > 0) & (l.lo > 0), l.lo > 0))
+            bounded += len(flat)
             bar.update(len(flat))
     bar.close()
-    return CellBounds(*(torch.cat(p) for p in zip(*parts)))
+    return CellBounds(*(torch.cat(p) for p in zip(*parts)), bounded=bounded)
 
 
 def greatest_invariant(grid: CellGrid, b: CellBounds) -> tuple[torch.Tensor, int]:
@@ -199,6 +211,7 @@ class Certificate:
     certified: torch.Tensor
     steps: int
     seconds: float
+    bounded: int  #: the cells bounded (``certify.minutes`` may stop it first)
 
     def contains(self, x: torch.Tensor) -> torch.Tensor:
         """Whether each state of ``x [..., n]`` lies in a certified cell (``False`` off the grid)."""
@@ -211,15 +224,23 @@ class Certificate:
 
 
 def certify(
-    problem: Problem, policy: Callable, cells: int = 2**20, max_rounds: int = 10_000, progress=False, **kw
+    problem: Problem,
+    policy: Callable,
+    cells: int = 2**20,
+    max_rounds: int = 10_000,
+    progress=False,
+    minutes: float | None = None,
+    **kw,
 ) -> Certificate:
-    """The :class:`Certificate` of ``policy`` (``pi_RAS``) on about ``cells`` grid cells."""
+    """The :class:`Certificate` of ``policy`` (``pi_RAS``) on about ``cells`` grid cells; with
+    ``minutes``, the cells not bounded by then stay undecided."""
     start = time.perf_counter()
+    deadline = None if minutes is None else time.monotonic() + 60 * minutes
     grid = CellGrid.over(problem, cells)
-    bounds = cell_bounds(problem, policy, grid, progress=progress, **kw)
+    bounds = cell_bounds(problem, policy, grid, progress=progress, deadline=deadline, **kw)
     stay, _ = greatest_invariant(grid, bounds)
     certified, steps = least_reach(grid, bounds, stay, max_rounds)
-    return Certificate(grid, stay, certified, steps, time.perf_counter() - start)
+    return Certificate(grid, stay, certified, steps, time.perf_counter() - start, bounds.bounded)
 
 
 class SoundnessError(RuntimeError):
@@ -268,6 +289,7 @@ def summarize(
         "learned_volume": float(inside.float().mean()) * float((g.high - g.low).prod()),
         "step_bound": cert.steps,
         "cells": g.size,
+        "cells_bounded": cert.bounded,
         "cells_per_dim": list(g.shape),
         "boxes": int(cells.sum()),
         "seconds": cert.seconds,
