@@ -37,7 +37,7 @@ WANDB_MODES = ("offline", "online", "disabled")
 MODE_ALIASES = {"dryrun": "offline", "run": "online"}
 LOGGERS = ("csv", "wandb", "none")
 #: the figures of a run directory logged as images
-FIGURES = ("sets", "curves", "counterexamples", "falsifier")
+FIGURES = ("sets", "curves", "counterexamples", "falsifier", "certificate/certificate")
 #: the files of a run directory in its results artifact (``export/`` too, when there)
 RESULT_FILES = ("report.md", "metrics.json", "config.yaml", "config_eval.yaml", "ras_torchrl.log")
 
@@ -157,7 +157,9 @@ class WandbRunLogger(CSVRunLogger):
         run_dir = Path(run_dir)
         self.run.summary.update(flatten(metrics))
         media = {
-            f"figures/{n}": wandb.Image(str(p)) for n in FIGURES if (p := run_dir / f"{n}.png").is_file()
+            f"figures/{Path(n).name}": wandb.Image(str(p))
+            for n in FIGURES
+            if (p := run_dir / f"{n}.png").is_file()
         }
         if (cx := run_dir / "counterexamples.pt").is_file():
             import torch
@@ -170,8 +172,9 @@ class WandbRunLogger(CSVRunLogger):
         for name in RESULT_FILES:
             if (run_dir / name).is_file():
                 artifact.add_file(str(run_dir / name))
-        if (run_dir / "export").is_dir():
-            artifact.add_dir(str(run_dir / "export"), name="export")
+        for folder in ("export", "certificate"):
+            if (run_dir / folder).is_dir():
+                artifact.add_dir(str(run_dir / folder), name=folder)
         self.run.log_artifact(artifact)
 
     def finish(self, exit_code: int = 0) -> None:

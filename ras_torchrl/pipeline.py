@@ -315,11 +315,11 @@ class Pipeline:
         cert = certify(
             p, policy, c.cells, c.max_rounds, self.cfg.progress_bar, c.minutes, action_margin=c.action_margin
         )
-        found = self.run_dir / "counterexamples.pt"
-        counterexamples = torch.load(found, weights_only=True) if found.is_file() else None
-        failures = (
-            None if counterexamples is None else torch.cat([f["x0"] for f in counterexamples["ras"].values()])
-        )
+        stored = self.run_dir / "counterexamples.pt"
+        counterexamples = torch.load(stored, weights_only=True) if stored.is_file() else None
+        found = [] if counterexamples is None else list(counterexamples["ras"].values())  # per adversary
+        failures = torch.cat([f["x0"] for f in found]) if found else None
+        sequences = torch.cat([f["disturbances"] for f in found]) if found else torch.zeros(0)
         v = policy.v_nets.value()
         samples = p.sample(c.samples, generator=torch.Generator().manual_seed(self.cfg.seed)).double()
         summary, lower, upper, status = summarize(cert, lambda x: v(x).squeeze(-1) > 0, samples, failures)
@@ -331,7 +331,15 @@ class Pipeline:
         )
         atomic_write(
             out / "boxes.npz",
-            lambda f: np.savez(f, lower=lower.numpy(), upper=upper.numpy(), status=status.numpy()),
+            lambda f: np.savez(
+                f,
+                lower=lower.numpy(),
+                upper=upper.numpy(),
+                status=status.numpy(),
+                # the falsified cells' counterexamples: starts and disturbance sequences (OpenLoop)
+                counterexample_x0=np.zeros((0, p.state_dim)) if failures is None else failures.numpy(),
+                counterexample_disturbances=sequences.numpy(),
+            ),
         )
         point, dims = list(self.cfg.env.slice.point), tuple(self.cfg.env.slice.dims)
         learned_sets_figure(
