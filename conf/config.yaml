@@ -100,7 +100,10 @@ export:
 # steps (ras_torchrl/verification/certify.py; the proof: docs/certification.md). Writes
 # <run dir>/certificate/ and the certificate_* figures of metrics.json
 certify:
-  cells: 262144          # grid cells over the sampling box, as many along every state dimension
+  cells: 65536           # grid cells over the sampling box, as many along every state dimension
+  # then, this many times, the grid is halved along every dimension where the certified set could
+  # grow (the frontier), the other cells keeping their parents' bounds (at most 2^24 cells)
+  splits: 2
   max_rounds: 10000      # cap on the reach rounds (each round adds the cells one step further out)
   action_margin: 1.0e-5  # actions widened by this share of their box's half-width (float32 networks)
   samples: 200000        # uniform states that measure the certified share of the learned set

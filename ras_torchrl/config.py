@@ -226,6 +226,7 @@ class ExportConfig:
 @dataclass
 class CertifyConfig:
     cells: int = MISSING
+    splits: int = MISSING
     max_rounds: int = MISSING
     action_margin: float = MISSING
     samples: int = MISSING
@@ -335,7 +336,7 @@ def validate(cfg: DictConfig) -> None:
     validate_eval(cfg.eval)
     check_formats(cfg.export.formats)
     _at_least({f"certify.{k}": cfg.certify[k] for k in ("cells", "max_rounds", "samples", "max_dim")}, 1)
-    _at_least({"certify.action_margin": cfg.certify.action_margin, "certify.minutes": cfg.certify.minutes}, 0)
+    _at_least({f"certify.{k}": cfg.certify[k] for k in ("action_margin", "minutes", "splits")}, 0)
     if cfg.export.check_states < 2 or not cfg.export.tolerance > 0:
         raise ValueError("export.check_states must be >= 2 and export.tolerance > 0")
     if cfg.logger.name == "wandb" and cfg.logger.mode not in WANDB_MODES:

@@ -313,7 +313,14 @@ class Pipeline:
         policy = policy.to("cpu").double()
         log.info("certify: about %d cells over the sampling box of %s", c.cells, p.name)
         cert = certify(
-            p, policy, c.cells, c.max_rounds, self.cfg.progress_bar, c.minutes, action_margin=c.action_margin
+            p,
+            policy,
+            c.cells,
+            c.max_rounds,
+            self.cfg.progress_bar,
+            c.minutes,
+            c.splits,
+            action_margin=c.action_margin,
         )
         stored = self.run_dir / "counterexamples.pt"
         counterexamples = torch.load(stored, weights_only=True) if stored.is_file() else None

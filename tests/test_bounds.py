@@ -144,7 +144,7 @@ class LinearFeedback(torch.nn.Module):
 def certified():
     p = get_problem("double_integrator")
     policy = LinearFeedback(p)
-    return p, policy, certify(p, policy, cells=256**2)
+    return p, policy, certify(p, policy, cells=128**2, splits=1)
 
 
 def test_certified_states_survive_the_strongest_attacks(certified):
@@ -164,7 +164,7 @@ def test_certified_states_survive_the_strongest_attacks(certified):
 
 def test_a_planted_failure_is_not_certified(certified):
     p, _, clean = certified
-    bad = certify(p, LinearFeedback(p, x1_bad=0.3), cells=256**2)
+    bad = certify(p, LinearFeedback(p, x1_bad=0.3), cells=128**2, splits=1)
     grid = bad.grid
     lower, _ = grid.corners(torch.arange(grid.size))
     assert not bad.certified[lower[:, 0] > 0.3].any(), "a cell of the planted failure was certified"
@@ -187,3 +187,13 @@ def test_out_of_time_cells_are_never_certified():
     p = get_problem("double_integrator")
     cert = certify(p, LinearFeedback(p), cells=64**2, minutes=0.0)
     assert cert.bounded == 0 and not cert.certified.any() and not cert.stay.any()
+
+
+def test_a_split_grid_certifies_at_least_its_parents(certified):
+    """Children keep their parents' bounds or get tighter ones: every child of a certified cell of
+    the coarse grid is certified on the split grid."""
+    p, policy, fine = certified
+    coarse = certify(p, policy, cells=128**2)
+    assert fine.grid.shape == (256, 256) and coarse.grid.shape == (128, 128)
+    kids = coarse.certified.view(128, 128).repeat_interleave(2, 0).repeat_interleave(2, 1).reshape(-1)
+    assert bool(fine.certified[kids].all()) and fine.certified.sum() >= kids.sum()

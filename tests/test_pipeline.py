@@ -115,7 +115,8 @@ def test_stage_all_writes_checkpoints_metrics_and_grid_values(tmp_path):
     assert OmegaConf.load(tmp_path / "config.yaml").stage == "all"
     assert OmegaConf.load(tmp_path / "config_export.yaml").stage == "export"
     # stage=certify in the run directory: the certificate's files, metrics and report section
-    run([*TINY, "stage=certify", "certify.cells=4096", "certify.samples=5000", f"hydra.run.dir={tmp_path}"])
+    run([*TINY, "stage=certify", "certify.cells=1024", "certify.splits=1", "certify.samples=5000",
+         f"hydra.run.dir={tmp_path}"])  # fmt: skip
     cert = json.loads((tmp_path / "certificate" / "certificate.json").read_text())
     assert cert["cells_per_dim"] == [64, 64] and 0 <= cert["certified_fraction"] <= 1
     boxes = np.load(tmp_path / "certificate" / "boxes.npz")

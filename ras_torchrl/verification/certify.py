@@ -42,6 +42,10 @@ from .bounds import Box, UnboundedOperation
 log = logging.getLogger(__name__)
 
 
+#: the most cells a split grid may have (its bounds take about 100 bytes a cell per dimension)
+MAX_CELLS = 2**24
+
+
 @dataclasses.dataclass
 class CellGrid:
     """``shape`` cells (per state dimension) over the box ``[low, high]``; ``periodic``: the angle
@@ -91,9 +95,9 @@ class CellGrid:
         return first, last, inside & torch.isfinite(lo).all(-1) & torch.isfinite(hi).all(-1)
 
 
-def all_inside(member: torch.Tensor, first: torch.Tensor, last: torch.Tensor) -> torch.Tensor:
-    """Whether every cell of each index range ``[first, last]`` (``[N, n]``) is in ``member``
-    (a boolean array of the grid's shape): one n-D summed-area table, ``2^n`` lookups per range."""
+def count_inside(member: torch.Tensor, first: torch.Tensor, last: torch.Tensor) -> torch.Tensor:
+    """How many cells of each index range ``[first, last]`` (``[N, n]``) are in ``member`` (a
+    boolean array of the grid's shape): one n-D summed-area table, ``2^n`` lookups per range."""
     n = member.ndim
     table = member.long()
     for d in range(n):
@@ -104,7 +108,12 @@ def all_inside(member: torch.Tensor, first: torch.Tensor, last: torch.Tensor) ->
         idx = [last[:, d] + 1 if c else first[:, d] for d, c in enumerate(corner)]
         sign = (-1) ** (n - sum(corner))
         total += sign * table[tuple(idx)]
-    return total == (last - first + 1).prod(-1)
+    return total
+
+
+def all_inside(member: torch.Tensor, first: torch.Tensor, last: torch.Tensor) -> torch.Tensor:
+    """Whether every cell of each index range ``[first, last]`` is in ``member``."""
+    return count_inside(member, first, last) == (last - first + 1).prod(-1)
 
 
 @dataclasses.dataclass
@@ -118,6 +127,27 @@ class CellBounds:
     in_target_and_safe: torch.Tensor
     safe: torch.Tensor
     bounded: int  #: the cells bounded (all, unless the time ran out)
+
+    def children(self, grid: CellGrid, factor: int = 2) -> CellBounds:
+        """The same bounds for the cells of ``grid`` split ``factor`` times along every dimension,
+        each child with its parent's (they hold for every part of a cell): row-major over the fine grid."""
+        fine = torch.stack(torch.unravel_index(torch.arange(grid.size * factor**grid.low.numel()),
+                                               tuple(n * factor for n in grid.shape)), -1)  # fmt: skip
+        parent = _flat_index(fine // factor, grid.shape)
+        return CellBounds(
+            self.first[parent] * factor,
+            self.last[parent] * factor + factor - 1,
+            self.image_inside[parent],
+            self.in_target_and_safe[parent],
+            self.safe[parent],
+            self.bounded,
+        )
+
+    def update(self, cells: torch.Tensor, own: CellBounds) -> None:
+        """Replace the bounds of ``cells`` (flat indices) by their ``own`` (tighter) ones."""
+        for name in ("first", "last", "image_inside", "in_target_and_safe", "safe"):
+            getattr(self, name)[cells] = getattr(own, name)
+        self.bounded += own.bounded
 
 
 def _widened(u: Box, margin: torch.Tensor, x: Box) -> Box:
@@ -135,23 +165,26 @@ def cell_bounds(
     problem: Problem,
     policy: Callable,
     grid: CellGrid,
+    cells: torch.Tensor | None = None,
     action_margin: float = 1e-5,
     chunk: int = 16384,
     progress=False,
     deadline: float | None = None,
 ) -> CellBounds:
-    """:class:`CellBounds` of every cell of ``grid`` under ``policy`` (a torch function of the
-    state, evaluated on :class:`~.bounds.Box` inputs) and the whole disturbance box. Past
-    ``deadline`` (a ``time.monotonic()`` value) the cells left unbounded can be in no set."""
+    """:class:`CellBounds` of the ``cells`` (flat indices; all by default) of ``grid`` under ``policy``
+    (a torch function of the state, evaluated on :class:`~.bounds.Box` inputs) and the whole
+    disturbance box. Past ``deadline`` (a ``time.monotonic()`` value) the cells left unbounded can
+    be in no set."""
+    cells = torch.arange(grid.size) if cells is None else cells
     d_low, d_high = problem.disturbance_low.double(), problem.disturbance_high.double()
     half = (problem.control_high - problem.control_low).double() / 2
     parts, bounded = [], 0
-    bar = progress_bar(progress, total=grid.size, desc="certify: bounds per cell", leave=False)
+    bar = progress_bar(progress, total=len(cells), desc="certify: bounds per cell", leave=False)
     with torch.no_grad():
-        for flat in torch.arange(grid.size).split(chunk):
+        for flat in cells.split(chunk):
             if deadline is not None and time.monotonic() > deadline:
                 log.warning(
-                    "certify: out of time after %d of %d cells; the rest stay undecided", flat[0], grid.size
+                    "certify: out of time after %d of %d cells; the rest stay undecided", bounded, len(cells)
                 )
                 none = torch.zeros(len(flat), dtype=torch.bool)
                 zero = torch.zeros(len(flat), grid.low.numel(), dtype=torch.long)
@@ -230,17 +263,82 @@ def certify(
     max_rounds: int = 10_000,
     progress=False,
     minutes: float | None = None,
+    splits: int = 0,
     **kw,
 ) -> Certificate:
     """The :class:`Certificate` of ``policy`` (``pi_RAS``) on about ``cells`` grid cells; with
-    ``minutes``, the cells not bounded by then stay undecided."""
+    ``minutes``, the cells not bounded by then stay undecided.
+
+    ``splits``: then, that many times, the grid is halved along every dimension; each child cell
+    keeps its parent's bounds (they hold on every part of a cell), except the children of the
+    frontier, which get their own: the cells not yet certified whose image meets the certified set,
+    and those of ``T ∩ C`` outside the invariant set. Both fixed points run again on the finer grid.
+    """
     start = time.perf_counter()
     deadline = None if minutes is None else time.monotonic() + 60 * minutes
     grid = CellGrid.over(problem, cells)
     bounds = cell_bounds(problem, policy, grid, progress=progress, deadline=deadline, **kw)
     stay, _ = greatest_invariant(grid, bounds)
     certified, steps = least_reach(grid, bounds, stay, max_rounds)
+    for _ in range(splits):
+        if grid.size * 2 ** len(grid.shape) > MAX_CELLS:
+            log.warning("certify: no more splits, a finer grid would exceed %d cells", MAX_CELLS)
+            break
+        coarse, grid = grid, dataclasses.replace(grid, shape=tuple(2 * n for n in grid.shape))
+        frontier = _frontier(coarse, bounds, stay, certified)
+        bounds, own = bounds.children(coarse), torch.zeros(grid.size, dtype=torch.bool)
+        stay, certified = (_children_mask(m, coarse) for m in (stay, certified))
+        while frontier.any():  # split the frontier, again as the certified set grows
+            kids = _children(frontier.nonzero().squeeze(1), coarse)
+            kids = kids[~own[kids]]
+            if not len(kids):
+                break
+            log.info("certify: %d cells of a %s grid bounded on their own", len(kids), grid.shape)
+            bounds.update(
+                kids, cell_bounds(problem, policy, grid, kids, progress=progress, deadline=deadline, **kw)
+            )
+            own[kids] = True
+            stay, _ = greatest_invariant(grid, bounds)
+            certified, steps = least_reach(grid, bounds, stay, max_rounds)
+            frontier = _frontier(grid, bounds, stay, certified).view(-1)
+            frontier = _parents_mask(frontier, coarse)
     return Certificate(grid, stay, certified, steps, time.perf_counter() - start, bounds.bounded)
+
+
+def _frontier(
+    grid: CellGrid, bounds: CellBounds, stay: torch.Tensor, certified: torch.Tensor
+) -> torch.Tensor:
+    """The cells worth bounding more finely: not certified, and either their image meets the
+    certified set or they lie in ``T ∩ C`` outside the invariant set."""
+    meets = count_inside(certified.view(grid.shape), bounds.first, bounds.last) > 0
+    return ~certified & (meets | (bounds.in_target_and_safe & ~stay))
+
+
+def _children_mask(mask: torch.Tensor, grid: CellGrid, factor: int = 2) -> torch.Tensor:
+    """A cell mask of ``grid`` on the grid split ``factor`` times per dimension (children = parent)."""
+    m = mask.view(grid.shape)
+    for d in range(m.ndim):
+        m = m.repeat_interleave(factor, dim=d)
+    return m.reshape(-1)
+
+
+def _parents_mask(mask: torch.Tensor, grid: CellGrid, factor: int = 2) -> torch.Tensor:
+    """The cells of ``grid`` with a child in ``mask`` (a mask of the grid split ``factor`` times)."""
+    m = mask.view(tuple(s * factor for s in grid.shape)).float()
+    m = m.reshape(*[v for s in grid.shape for v in (s, factor)])
+    return m.amax(dim=tuple(range(1, 2 * len(grid.shape), 2))).reshape(-1) > 0
+
+
+def _children(cells: torch.Tensor, grid: CellGrid, factor: int = 2) -> torch.Tensor:
+    """The flat indices, on the grid split ``factor`` times per dimension, of the children of ``cells``."""
+    n = grid.low.numel()
+    idx = torch.stack(torch.unravel_index(cells, grid.shape), -1) * factor  # [C, n]
+    offsets = torch.cartesian_prod(*[torch.arange(factor)] * n).reshape(-1, n)  # [factor^n, n]
+    return (
+        _flat_index((idx[:, None] + offsets[None]).reshape(-1, n), tuple(s * factor for s in grid.shape))
+        .sort()
+        .values
+    )
 
 
 class SoundnessError(RuntimeError):
