@@ -97,10 +97,6 @@ class Box(torch.Tensor):
     def __repr__(self) -> str:  # torch's repr would read the (absent) data
         return f"Box(lo={self.lo}, hi={self.hi})"
 
-    @property
-    def width(self) -> torch.Tensor:
-        return self.hi - self.lo
-
     @classmethod
     def __torch_function__(cls, func, types, args=(), kwargs=None):
         kwargs = kwargs or {}
@@ -186,11 +182,6 @@ def ends(x) -> tuple[torch.Tensor, torch.Tensor]:
         return x.lo, x.hi
     t = torch.as_tensor(x, dtype=torch.float64) if not isinstance(x, torch.Tensor) else x.double()
     return t, t
-
-
-def hull(a, b) -> Box:
-    (al, ah), (bl, bh) = ends(a), ends(b)
-    return Box(torch.minimum(al, bl), torch.maximum(ah, bh))
 
 
 def _both(op: Callable) -> Callable:
