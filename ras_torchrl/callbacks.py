@@ -146,6 +146,16 @@ class Logging(Callback):
         self.logger.log_scalars(trainer.stage, {f"eval/{k}": v for k, v in metrics.items()}, trainer.updates)
 
 
+def out_of_patience(stop, interval: int, updates: int, improved_at: int) -> bool:
+    """The stop rule of ``algo.train.stop``: ``stop.patience`` evaluations (one per ``interval``
+    updates) since the last improvement, and at least ``stop.min_updates`` updates."""
+    return (
+        stop.patience is not None
+        and updates >= stop.min_updates
+        and updates - improved_at >= stop.patience * interval
+    )
+
+
 class Convergence(Callback):
     """A stage that stops when it is done (``algo.train.stop``).
 
@@ -169,11 +179,7 @@ class Convergence(Callback):
             trainer.reference_score, trainer.improved_at = score, trainer.updates
         if trainer.stop_reason is not None:  # e.g. its time is up (TimeLimit)
             return
-        if (
-            self.patience
-            and trainer.updates >= self.min_updates
-            and trainer.updates - trainer.improved_at >= self.patience * self.interval
-        ):
+        if out_of_patience(self, self.interval, trainer.updates, trainer.improved_at):
             trainer.stop_reason = "patience"
             log.info(
                 "stage %s: stopped at update %d: no improvement above %.3g in its last %d evaluations",

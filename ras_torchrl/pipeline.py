@@ -218,11 +218,8 @@ class Pipeline:
         ``counterexamples.pt``, ``values.npz`` (2-D), ``sets.png`` and ``report.md``; with a
         ``time_limit`` (seconds), no adversary starts after it and the falsifier stops there."""
         validate_eval(self.cfg.eval)
-        for stage in NEEDS["eval"]:  # before any work
-            self._load(stage, "stage eval", only_check=True)
-        h_nets, h_ckpt = self._load("H", "stage eval")
-        v_nets, v_ckpt = self._load("V", "stage eval")
-        sources = {"H": h_ckpt["path"], "V": v_ckpt["path"]}
+        pi_ras, sources = self.switching_policy("eval")
+        h_nets, v_nets, hg_threshold = pi_ras.h_nets, pi_ras.v_nets, pi_ras.hg_threshold
         try:
             ra_nets, ra_ckpt = self._load("RA", "stage eval")
             sources["RA"] = ra_ckpt["path"]
@@ -247,7 +244,7 @@ class Pipeline:
                 h_nets,
                 v_nets,
                 ra_nets,
-                v_ckpt["hg_threshold"],
+                hg_threshold,
                 e.n_inside,
                 e.n_outside,
                 e.steps,
@@ -256,7 +253,7 @@ class Pipeline:
                 e.worst_case_samples,
                 gradient=GradientSettings(**e.gradient),
                 best_response=BestResponseSettings(
-                    self.cfg.algo, hg_threshold=v_ckpt["hg_threshold"], seed=self.cfg.seed, **e.best_response
+                    self.cfg.algo, hg_threshold=hg_threshold, seed=self.cfg.seed, **e.best_response
                 ),
                 truth=self.grid_ras_set(),
                 plotted=e.plot_counterexamples,
@@ -267,10 +264,10 @@ class Pipeline:
             torch.save(counterexamples, self.run_dir / "counterexamples.pt")
             if self.reference() is not None:
                 start = time.perf_counter()
-                self.write_grid_values(h_nets, v_nets, ra_nets, v_ckpt["hg_threshold"])
+                self.write_grid_values(h_nets, v_nets, ra_nets, hg_threshold)
                 log.info("eval: values.npz written in %.1f s", time.perf_counter() - start)
             start = time.perf_counter()
-            self.write_figure(h_nets, v_nets, ra_nets, v_ckpt["hg_threshold"])
+            self.write_figure(h_nets, v_nets, ra_nets, hg_threshold)
             log.info("eval: sets.png written in %.1f s", time.perf_counter() - start)
         self.save_metrics({**claims, "eval_sources": sources})  # the checkpoints evaluated
         log.info("claims: %s", claims)

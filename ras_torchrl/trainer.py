@@ -24,7 +24,7 @@ from omegaconf import DictConfig
 
 from envs import Problem
 
-from .callbacks import Evaluator, stage_callbacks
+from .callbacks import Evaluator, out_of_patience, stage_callbacks
 from .checkpoint import StageCheckpoint, load_buffer, load_checkpoint, save_buffer, stage_checkpoint_path
 from .data import make_collector, make_env, make_exploration_policy, make_replay_buffer, transitions
 from .learner import Learner, make_loss, make_networks, make_optimizers, stage_gamma, stage_network
@@ -183,11 +183,8 @@ class StageTrainer:
     def _still_done(self) -> bool:
         """A stage stopped by ``train.stop.patience`` stays stopped unless the patience is now
         larger (or off)."""
-        stop = self.cfg.train.stop
-        return (
-            stop.patience is not None
-            and self.updates >= stop.min_updates
-            and self.updates - self.improved_at >= stop.patience * self.cfg.train.eval_interval
+        return out_of_patience(
+            self.cfg.train.stop, self.cfg.train.eval_interval, self.updates, self.improved_at
         )
 
     def rate(self) -> float:

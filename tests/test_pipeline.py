@@ -434,7 +434,7 @@ def test_bad_configs_fail_with_clear_messages(override, message):
     ],
 )
 def test_values_of_the_wrong_type_are_refused_by_name(override, message):
-    """The schema (ras_torchrl/config.py) refuses a wrong type or an unknown key while Hydra composes."""
+    """The schema (ras_torchrl/config.py) refuses a value of the wrong type while Hydra composes."""
     from hydra.errors import ConfigCompositionException
 
     with pytest.raises(ConfigCompositionException) as info:

@@ -268,17 +268,10 @@ def where(cond, a, b):
     certain, possible = certain.expand(shape), possible.expand(shape)
     (ca, Ga, ra), (cb, Gb, rb) = _expand(ca, Ga, ra, shape), _expand(cb, Gb, rb, shape)
     undecided = possible & ~certain
-    mean = ((ca + cb) / 2, (Ga + Gb) / 2)
-    mean_r = torch.maximum(ra, rb) + (ca - cb).abs() / 2 + (Ga - Gb).abs().sum(-1) / 2
-
-    def pick(mask, x, middle, y):
-        return torch.where(mask(certain), x, torch.where(mask(undecided), middle, y))
-
-    same = lambda t: t  # noqa: E731
-    last = lambda t: t[..., None]  # noqa: E731
-    c = pick(same, ca, mean[0], cb)
-    G = pick(last, Ga, mean[1], Gb)
-    return _slack(c, G, pick(same, ra, mean_r, rb))
+    join_r = torch.maximum(ra, rb) + (ca - cb).abs() / 2 + (Ga - Gb).abs().sum(-1) / 2
+    c = torch.where(certain, ca, torch.where(undecided, (ca + cb) / 2, cb))
+    G = torch.where(certain[..., None], Ga, torch.where(undecided[..., None], (Ga + Gb) / 2, Gb))
+    return _slack(c, G, torch.where(certain, ra, torch.where(undecided, join_r, rb)))
 
 
 def reduce_sum(x, dim=None, keepdim=False):

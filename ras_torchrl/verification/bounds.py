@@ -18,8 +18,9 @@ every value the code can take on the input Box.
 
 Every result is widened outward by a few units in the last place (float64 rounding), so a bound
 holds for the float64 evaluation of the same code. An operation without a rule raises
-:class:`UnboundedOperation` naming it. Bounds are first order (interval arithmetic): each operation
-is bounded on its own, so they are tight on small boxes; branch-and-bound makes boxes small.
+:class:`UnboundedOperation` naming it. Boxes made by :meth:`Box.inputs` also carry affine forms
+(:mod:`.affine`), which keep the correlations that intervals, bounding each operation on its own,
+lose; each result is the intersection of both.
 """
 
 from __future__ import annotations

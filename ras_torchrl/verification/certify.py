@@ -81,6 +81,14 @@ class CellGrid:
         lower = self.low + idx * self.width
         return lower, torch.minimum(lower + self.width, self.high)
 
+    def cell_of(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The flat index of the cell holding each state of ``x [..., n]``, and whether it is on the
+        grid at all (off it, the index is that of the nearest cell)."""
+        idx = ((x.double() - self.low) / self.width).floor().long()
+        top = torch.tensor(self.shape)
+        on = ((idx >= 0) & (idx < top)).all(-1)
+        return _flat_index(torch.minimum(idx.clamp(min=0), top - 1), self.shape), on
+
     def index_range(
         self, lo: torch.Tensor, hi: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -131,9 +139,7 @@ class CellBounds:
     def children(self, grid: CellGrid, factor: int = 2) -> CellBounds:
         """The same bounds for the cells of ``grid`` split ``factor`` times along every dimension,
         each child with its parent's (they hold for every part of a cell): row-major over the fine grid."""
-        fine = torch.stack(torch.unravel_index(torch.arange(grid.size * factor**grid.low.numel()),
-                                               tuple(n * factor for n in grid.shape)), -1)  # fmt: skip
-        parent = _flat_index(fine // factor, grid.shape)
+        parent = _to_children(torch.arange(grid.size), grid, factor)
         return CellBounds(
             self.first[parent] * factor,
             self.last[parent] * factor + factor - 1,
@@ -248,12 +254,8 @@ class Certificate:
 
     def contains(self, x: torch.Tensor) -> torch.Tensor:
         """Whether each state of ``x [..., n]`` lies in a certified cell (``False`` off the grid)."""
-        g = self.grid
-        x = x.double()
-        idx = ((x - g.low) / g.width).floor().long()
-        on = ((idx >= 0) & (idx < torch.tensor(g.shape))).all(-1)
-        clamped = torch.minimum(idx.clamp(min=0), torch.tensor(g.shape) - 1)
-        return on & self.certified[_flat_index(clamped, g.shape)]
+        flat, on = self.grid.cell_of(x)
+        return on & self.certified[flat]
 
 
 def certify(
@@ -278,8 +280,7 @@ def certify(
     deadline = None if minutes is None else time.monotonic() + 60 * minutes
     grid = CellGrid.over(problem, cells)
     bounds = cell_bounds(problem, policy, grid, progress=progress, deadline=deadline, **kw)
-    stay, _ = greatest_invariant(grid, bounds)
-    certified, steps = least_reach(grid, bounds, stay, max_rounds)
+    stay, certified, steps = _fixed_points(grid, bounds, max_rounds)
     for _ in range(splits):
         if grid.size * 2 ** len(grid.shape) > MAX_CELLS:
             log.warning("certify: no more splits, a finer grid would exceed %d cells", MAX_CELLS)
@@ -287,10 +288,9 @@ def certify(
         coarse, grid = grid, dataclasses.replace(grid, shape=tuple(2 * n for n in grid.shape))
         frontier = _frontier(coarse, bounds, stay, certified)
         bounds, own = bounds.children(coarse), torch.zeros(grid.size, dtype=torch.bool)
-        stay, certified = (_children_mask(m, coarse) for m in (stay, certified))
-        while frontier.any():  # split the frontier, again as the certified set grows
-            kids = _children(frontier.nonzero().squeeze(1), coarse)
-            kids = kids[~own[kids]]
+        stay, certified = (_to_children(m, coarse) for m in (stay, certified))
+        while True:  # split the frontier, again as the certified set grows
+            kids = (_to_children(frontier, coarse) & ~own).nonzero().squeeze(1)
             if not len(kids):
                 break
             log.info("certify: %d cells of a %s grid bounded on their own", len(kids), grid.shape)
@@ -298,11 +298,16 @@ def certify(
                 kids, cell_bounds(problem, policy, grid, kids, progress=progress, deadline=deadline, **kw)
             )
             own[kids] = True
-            stay, _ = greatest_invariant(grid, bounds)
-            certified, steps = least_reach(grid, bounds, stay, max_rounds)
-            frontier = _frontier(grid, bounds, stay, certified).view(-1)
-            frontier = _parents_mask(frontier, coarse)
+            stay, certified, steps = _fixed_points(grid, bounds, max_rounds)
+            frontier = _parents_mask(_frontier(grid, bounds, stay, certified), coarse)
     return Certificate(grid, stay, certified, steps, time.perf_counter() - start, bounds.bounded)
+
+
+def _fixed_points(grid: CellGrid, bounds: CellBounds, max_rounds: int) -> tuple:
+    """``(S*, R*, the step bound)`` of ``bounds`` on ``grid``."""
+    stay, _ = greatest_invariant(grid, bounds)
+    certified, steps = least_reach(grid, bounds, stay, max_rounds)
+    return stay, certified, steps
 
 
 def _frontier(
@@ -314,12 +319,13 @@ def _frontier(
     return ~certified & (meets | (bounds.in_target_and_safe & ~stay))
 
 
-def _children_mask(mask: torch.Tensor, grid: CellGrid, factor: int = 2) -> torch.Tensor:
-    """A cell mask of ``grid`` on the grid split ``factor`` times per dimension (children = parent)."""
-    m = mask.view(grid.shape)
-    for d in range(m.ndim):
-        m = m.repeat_interleave(factor, dim=d)
-    return m.reshape(-1)
+def _to_children(values: torch.Tensor, grid: CellGrid, factor: int = 2) -> torch.Tensor:
+    """Per-cell ``values`` of ``grid`` (flat) on the grid split ``factor`` times per dimension, each
+    child with its parent's value (row-major)."""
+    v = values.view(grid.shape)
+    for d in range(v.ndim):
+        v = v.repeat_interleave(factor, dim=d)
+    return v.reshape(-1)
 
 
 def _parents_mask(mask: torch.Tensor, grid: CellGrid, factor: int = 2) -> torch.Tensor:
@@ -327,18 +333,6 @@ def _parents_mask(mask: torch.Tensor, grid: CellGrid, factor: int = 2) -> torch.
     m = mask.view(tuple(s * factor for s in grid.shape)).float()
     m = m.reshape(*[v for s in grid.shape for v in (s, factor)])
     return m.amax(dim=tuple(range(1, 2 * len(grid.shape), 2))).reshape(-1) > 0
-
-
-def _children(cells: torch.Tensor, grid: CellGrid, factor: int = 2) -> torch.Tensor:
-    """The flat indices, on the grid split ``factor`` times per dimension, of the children of ``cells``."""
-    n = grid.low.numel()
-    idx = torch.stack(torch.unravel_index(cells, grid.shape), -1) * factor  # [C, n]
-    offsets = torch.cartesian_prod(*[torch.arange(factor)] * n).reshape(-1, n)  # [factor^n, n]
-    return (
-        _flat_index((idx[:, None] + offsets[None]).reshape(-1, n), tuple(s * factor for s in grid.shape))
-        .sort()
-        .values
-    )
 
 
 class SoundnessError(RuntimeError):
@@ -373,9 +367,8 @@ def summarize(
                 f"{int(bad.sum())} counterexample starts lie in certified cells, e.g. "
                 f"{hit[bad][0].tolist()}: the bounds are unsound somewhere (please report it)"
             )
-        idx = ((hit - g.low) / g.width).floor().long()
-        keep = ((idx >= 0) & (idx < torch.tensor(g.shape))).all(-1)
-        status[_flat_index(idx[keep], g.shape)] = FALSIFIED
+        flat, on = g.cell_of(hit)
+        status[flat[on]] = FALSIFIED
     inside = learned(samples)
     cells = status >= FALSIFIED
     summary = {
