@@ -1,12 +1,14 @@
 """How much of a learned RAS set the grid certificate covers, and at what cost, by grid size.
 
-    python benchmarks/certify_scale.py RUN_DIR [--env double_integrator] [--cells 65536 262144 1048576]
+    python benchmarks/certify_scale.py RUN_DIR [--env double_integrator]
+                                       [--cells 65536 262144 1048576] [--splits 0 2]
 
 ``RUN_DIR``: a trained run (its best stage-H and stage-V checkpoints; ``env=custom`` problems:
-``--problem module:Class``). For each grid size, ``stage=certify``'s algorithm
-(``ras_torchrl/verification/certify.py``) on ``pi_RAS``: the certified share of the learned set
-(200,000 uniform states), the volumes of the invariant set and of the certified set, the step
-bound, and the seconds. Torch's threads (``--threads`` to set them).
+``--problem module:Class``). For each grid size and number of splits, ``stage=certify``'s
+algorithm (``ras_torchrl/verification/certify.py``) on ``pi_RAS``: the final grid, the cells
+bounded, the certified share of the learned set (200,000 uniform states), the volumes of the
+invariant set and of the certified set, the step bound, and the seconds. Torch's threads
+(``--threads`` to set them).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ def main() -> None:
     parser.add_argument("--env", default="double_integrator")
     parser.add_argument("--problem", default=None, help="module:Class for env=custom")
     parser.add_argument("--cells", type=int, nargs="+", default=[4**7, 4**8, 4**9, 4**10])
+    parser.add_argument("--splits", type=int, nargs="+", default=[0], help="certify.splits values")
     parser.add_argument("--threads", type=int, default=None)
     args = parser.parse_args()
     if args.threads:
@@ -37,17 +40,19 @@ def main() -> None:
     with torch.no_grad():
         inside = x[v(x).squeeze(-1) > 0]
     print(f"{problem.name}, torch {torch.__version__}, {torch.get_num_threads()} threads")
-    print(f"{'cells':>9} {'per dim':>8} {'certified share':>16} {'stay volume':>12} {'certified volume':>17} "
-          f"{'step bound':>10} {'seconds':>8}")  # fmt: skip
+    print(f"{'cells':>9} {'splits':>6} {'per dim':>8} {'bounded':>9} {'certified share':>16} "
+          f"{'stay volume':>12} {'certified volume':>17} {'step bound':>10} {'seconds':>8}")  # fmt: skip
     for cells in args.cells:
-        cert = certify(problem, policy, cells)
-        share = float(cert.contains(inside).float().mean()) if len(inside) else 0.0
-        vol = cert.grid.cell_volume
-        print(
-            f"{cert.grid.size:>9} {cert.grid.shape[0]:>8} {share:>16.3f} {int(cert.stay.sum()) * vol:>12.3f} "
-            f"{int(cert.certified.sum()) * vol:>17.3f} {cert.steps:>10} {cert.seconds:>8.1f}",
-            flush=True,
-        )
+        for splits in args.splits:
+            cert = certify(problem, policy, cells, splits=splits)
+            share = float(cert.contains(inside).float().mean()) if len(inside) else 0.0
+            vol = cert.grid.cell_volume
+            print(
+                f"{cells:>9} {splits:>6} {cert.grid.shape[0]:>8} {cert.bounded:>9} {share:>16.3f} "
+                f"{int(cert.stay.sum()) * vol:>12.3f} {int(cert.certified.sum()) * vol:>17.3f} "
+                f"{cert.steps:>10} {cert.seconds:>8.1f}",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":
