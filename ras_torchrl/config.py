@@ -38,6 +38,7 @@ class NetworkConfig:
     activation: str = MISSING
     ensemble: int = MISSING
     asinh_scale: float = MISSING
+    corners: int = MISSING
 
 
 @dataclass
@@ -49,6 +50,7 @@ class StageNetworkConfig:
     activation: str | None = None
     ensemble: int | None = None
     asinh_scale: float | None = None
+    corners: int | None = None
 
 
 @dataclass
@@ -381,7 +383,7 @@ def validate_ddpg(algo: DictConfig) -> None:
         if net["activation"] not in ACTIVATIONS:
             raise ValueError(f"unknown activation {net['activation']!r}; valid: {', '.join(ACTIVATIONS)}")
         _at_least({f"{where}.ensemble": net["ensemble"]}, 1)
-        _at_least({f"{where}.asinh_scale": net["asinh_scale"]}, 0)
+        _at_least({f"{where}.asinh_scale": net["asinh_scale"], f"{where}.corners": net["corners"]}, 0)
         _at_least({f"algo.stages.{name}.{k}": s[k] for k in ("updates", "episode_steps")}, 1)
         if not 0 <= s.target_fraction <= 1:
             raise ValueError(f"algo.stages.{name}.target_fraction must be in [0, 1], got {s.target_fraction}")

@@ -63,6 +63,7 @@ def make_loss(
         cfg.critic,
         stage_gamma(cfg, stage),
         loss_function=cfg.critic_loss.loss_function,
+        corners=nets.config["corners"],
     )
 
 

@@ -33,7 +33,7 @@ from torchrl.objectives.utils import distance_loss, hold_out_net
 from envs import Problem
 
 from .data import H_VALUE
-from .networks import combine_members
+from .networks import box_corners, combine_members
 from .targets import TargetRule, bellman_target
 
 LOSS_FUNCTIONS = ("l2", "l1", "smooth_l1")
@@ -102,6 +102,7 @@ class MaxMinDDPGLoss(LossModule):
         critic_type: str,
         gamma: float = 0.95,
         loss_function: str = "l2",
+        corners: int = 0,
     ):
         super().__init__()  # the arguments were checked with the config (ras_torchrl.config)
         self.convert_to_functional(control_actor, "control_actor", create_target_params=True)
@@ -113,6 +114,21 @@ class MaxMinDDPGLoss(LossModule):
         #: the discount, a (non-persistent) buffer: it moves with the loss's device
         self.register_buffer("gamma", torch.tensor(float(gamma)), persistent=False)
         self.loss_function = loss_function
+        #: candidate actions (critic="value"): the corners of each box with at most ``corners`` of
+        #: them, besides the target actors' actions (buffers: they move with the loss's device)
+        self.register_buffer(
+            "control_corners",
+            box_corners(problem.control_low, problem.control_high, corners),
+            persistent=False,
+        )
+        self.register_buffer(
+            "disturbance_corners",
+            box_corners(problem.disturbance_low, problem.disturbance_high, corners),
+            persistent=False,
+        )
+        self.candidates = critic_type == "value" and bool(
+            len(self.control_corners) + len(self.disturbance_corners)
+        )
         output = getattr(critic.module, "output", None)
         #: ``W -> w``, the space of the critic's regression (identity, or ``asinh(W / c)`` for a
         #: critic with an ``AsinhScale`` output)
@@ -157,12 +173,34 @@ class MaxMinDDPGLoss(LossModule):
         """The target networks' next value, every head, ``[B, 1, heads]``: ``W'(f(x, pi_u'(x),
         pi_d'(x)))`` through the known dynamics (``critic="value"``), or ``Q'(x', pi_u'(x'),
         pi_d'(x'))`` at the batch's next state ``x'`` (``critic="q"``); the lowest member of an
-        ensemble, per head."""
+        ensemble, per head; with corners (``critic="value"``), ``max_u min_d W'(f(x, u, d))`` over
+        the candidates (:meth:`_candidate_game`)."""
         k = self.tensor_keys
         x = td.get(("next", *_tuple(k.observation)) if self.critic_type == "q" else k.observation)
         u, d = self._act(x, "control", target=True), self._act(x, "disturbance", target=True)
+        if self.candidates:
+            return self._candidate_game(x, u, d)
         value = self._critic_heads(x, u, d, target=True)
         return combine_members(value.transpose(-1, -2)).squeeze(-1)
+
+    def _candidate_game(self, x, u, d) -> torch.Tensor:
+        """``max_u min_d W'(f(x, u, d))``, every head, over the candidates ``u`` in ``{pi_u'(x)} +
+        control corners`` and ``d`` in ``{pi_d'(x)} + disturbance corners``: a finite max-min, like
+        the grid solver's, that contains the actors' play (``StageNetworks.control_policy`` plays
+        its winner)."""
+        shape, n = x.shape[:-1], x.shape[-1]
+        x, u, d = x.reshape(-1, n), u.reshape(-1, u.shape[-1]), d.reshape(-1, d.shape[-1])
+        b = x.shape[0]
+        cu = torch.cat((u[None], self.control_corners[:, None].expand(-1, b, -1)))
+        cd = torch.cat((d[None], self.disturbance_corners[:, None].expand(-1, b, -1)))
+        nu, nd = cu.shape[0], cd.shape[0]
+        nxt = self.problem.step(
+            x.expand(nu, nd, b, n), cu[:, None].expand(-1, nd, -1, -1), cd[None].expand(nu, -1, -1, -1)
+        )
+        with self.target_critic_params.to_module(self.critic):
+            heads = self.critic.module.heads(nxt)  # [nu, nd, B, members, heads]
+        w = combine_members(heads.transpose(-1, -2)).squeeze(-1)  # [nu, nd, B, heads]
+        return w.amin(1).amax(0).reshape(*shape, -1)
 
     def targets(self, td: TensorDictBase) -> torch.Tensor:
         """The stage's Bellman target at the batch for every head, ``[B, 1, heads]``: one backup

@@ -272,6 +272,16 @@ class StageValue(nn.Module):
         return combine_members(self.critic(x, self.control(x), self.disturbance(x)))
 
 
+def box_corners(low: torch.Tensor, high: torch.Tensor, most: int) -> torch.Tensor:
+    """The ``2^m`` corners of the box ``[low, high]``, ``[2^m, m]``, if there are at most ``most``;
+    else none, ``[0, m]``."""
+    m = low.numel()
+    if 2**m > most:
+        return low.new_zeros(0, m)
+    pairs = [torch.stack((lo, hi)) for lo, hi in zip(low, high)]
+    return torch.cartesian_prod(*pairs).reshape(-1, m)
+
+
 class StageNetworks(nn.Module):
     """The three networks of one stage, built from a plain config dict (stored in checkpoints).
 
@@ -284,6 +294,12 @@ class StageNetworks(nn.Module):
         super().__init__()
         self.config = self.normalise(config)
         c = self.config
+        self.problem = problem
+        #: the corners of each box that join the actors' actions as candidates (``config["corners"]``)
+        self.control_corners = box_corners(problem.control_low, problem.control_high, c["corners"])
+        self.disturbance_corners = box_corners(
+            problem.disturbance_low, problem.disturbance_high, c["corners"]
+        )
         self.control = make_control_actor(problem, c["actor_hidden"], c["activation"])
         self.disturbance = make_disturbance_actor(problem, c["actor_hidden"], c["activation"])
         self.critic = make_critic(
@@ -307,6 +323,7 @@ class StageNetworks(nn.Module):
             "activation": str(config["activation"]),
             "ensemble": int(config.get("ensemble", 1)),
             "asinh_scale": float(config.get("asinh_scale", 0.0)),
+            "corners": int(config.get("corners", 0)),
         }
 
     @property
@@ -314,7 +331,23 @@ class StageNetworks(nn.Module):
         return self.config["critic"]
 
     def control_policy(self, x: torch.Tensor) -> torch.Tensor:
-        return self.control.module(x)
+        """The stage's control: the actor's, or with ``corners`` (``critic="value"``) the candidate
+        that wins ``max_u min_d W(f(x, u, d))`` over the actors' actions and the boxes' corners."""
+        u = self.control.module(x)
+        if self.critic_type != "value" or not (len(self.control_corners) or len(self.disturbance_corners)):
+            return u
+        d = self.disturbance.module(x)
+        best, best_w = u, None
+        for cu in (u, *(u * 0 + c for c in self.control_corners.to(u))):
+            w = None
+            for cd in (d, *(d * 0 + c for c in self.disturbance_corners.to(d))):
+                v = combine_members(self.critic.module.heads(self.problem.step(x, cu, cd))[..., 0])
+                w = v if w is None else torch.minimum(w, v)
+            if best_w is not None:  # ties keep the earlier candidate (the actor's first)
+                best = torch.where(w > best_w, cu, best)
+                w = torch.maximum(w, best_w)
+            best_w = w
+        return best
 
     def disturbance_policy(self, x: torch.Tensor) -> torch.Tensor:
         return self.disturbance.module(x)

@@ -17,7 +17,7 @@ from ras_torchrl.checkpoint import (
 )
 from ras_torchrl.data import H_VALUE, transitions
 from ras_torchrl.loss import MaxMinDDPGLoss, reverse_gradient
-from ras_torchrl.networks import StageNetworks
+from ras_torchrl.networks import StageNetworks, box_corners
 from ras_torchrl.policy import SwitchingPolicy
 from ras_torchrl.reachability import scale_reach
 from ras_torchrl.targets import TargetRule, bellman_target, transform_hg
@@ -423,3 +423,42 @@ def test_run_dir_of_inverts_the_checkpoint_layout(tmp_path):
     """A report finds the learning curves of evaluated checkpoints in their run directories."""
     assert run_dir_of(stage_checkpoint_path(tmp_path / "run", "V", "best")) == tmp_path / "run"
     assert run_dir_of(tmp_path / "elsewhere" / "V.pt") is None
+
+
+def candidates(p, nets, x):
+    """The candidate actions of ``nets`` at ``x`` (the actors' first, then the boxes' corners)."""
+    b = len(x)
+    cu = torch.cat(
+        (
+            nets.control.module(x)[None],
+            box_corners(p.control_low, p.control_high, 4)[:, None].expand(-1, b, -1),
+        )
+    )
+    cd = torch.cat((nets.disturbance_policy(x)[None], disturbance_vertices(p)[:, None].expand(-1, b, -1)))
+    return cu, cd
+
+
+def test_corner_candidates_give_the_targets_max_min_and_the_policy_its_winner():
+    torch.manual_seed(0)
+    p = get_problem("harvester")  # 2-D control and disturbance boxes: 4 corners each
+    nets = StageNetworks(p, {"critic": "value", **NET, "corners": 4})
+    nn.init.normal_(nets.critic.module.net[-1].weight)  # critics start constant: give this one a slope
+    loss = MaxMinDDPGLoss(
+        nets.control, nets.disturbance, nets.critic, TargetRule("H"), p, "value", 0.95, corners=4
+    )
+    x = p.sample(64, generator=torch.Generator().manual_seed(3))
+    with torch.no_grad():
+        cu, cd = candidates(p, nets, x)
+        w = torch.stack([torch.stack([nets.value()(p.step(x, u, d))[:, 0] for d in cd]) for u in cu])
+        robust = w.amin(1)  # [Cu, B]: each control against its worst candidate disturbance
+        # the targets' next value (target networks = online ones, as built): max_u min_d
+        torch.testing.assert_close(loss._next_values(batch(p, x))[:, 0, -1], robust.amax(0))
+        # the policy plays the winner, and the corners beat the actor somewhere
+        torch.testing.assert_close(nets.control_policy(x), cu[robust.argmax(0), torch.arange(64)])
+        assert (robust.argmax(0) > 0).any()
+    # a box with more corners than allowed adds none: the actors alone
+    assert box_corners(p.control_low, p.control_high, 3).shape == (0, 2)
+    plain = StageNetworks(p, {"critic": "value", **NET, "corners": 3})
+    plain.load_state_dict(nets.state_dict())
+    with torch.no_grad():
+        torch.testing.assert_close(plain.control_policy(x), nets.control.module(x))

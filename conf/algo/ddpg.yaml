@@ -29,6 +29,12 @@ network:
   # sets); the regression in w resolves values of size c near the boundaries as finely as values
   # of size 1, where slow reaches (gamma^t g) are otherwise inside the critic's noise. 0: off
   asinh_scale: 0.0
+  # critic="value": a box (control or disturbance) with at most this many corners adds them to the
+  # actor's action as candidates. Targets take max_u min_d W'(f(x, u, d)) over the candidates, and
+  # the stage's policy plays the candidate that wins max_u min_d W(f(x, u, d)) (a one-step
+  # lookahead through the known f, like the grid solver's greedy policy; the corners hold the
+  # optimum of a control-affine system). 0: the actors alone, as in the paper
+  corners: 0
 critic_loss:
   loss_function: l2          # l2 | l1 | smooth_l1 (TorchRL's distance_loss)
 # torch.compile the loss computations of every update (the backward passes and optimiser steps stay
@@ -66,7 +72,7 @@ stages:
     # V needs its policy's states: 50.
     episode_steps: 5
     target_fraction: 0.5
-    network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null}
+    network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null, corners: null}
   V:
     updates: 20000
     gamma: 0.98
@@ -74,7 +80,7 @@ stages:
     tau: 0.05
     episode_steps: 50
     target_fraction: 0.1
-    network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null}
+    network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null, corners: null}
   RA:
     updates: 20000
     gamma: 0.98
@@ -82,7 +88,7 @@ stages:
     tau: 0.05
     episode_steps: 50
     target_fraction: 0.1
-    network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null}
+    network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null, corners: null}
 train:
   log_interval: 100
   eval_interval: 1000
