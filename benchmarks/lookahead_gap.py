@@ -58,10 +58,10 @@ def main() -> None:
         learned = pi.v_nets.value()(x).squeeze(-1) > 0
         truth = policies.value_at(ref, "V", x) > 0
         miss = truth & ~learned
-        print(
-            f"{p.name}: grid RAS {truth.float().mean():.3f} of the starts, learned {learned.float().mean():.3f}, "
-            f"misses {miss.float().mean():.3f}, IoU {(truth & learned).sum() / (truth | learned).sum():.3f}"
-        )
+        share = lambda m: f"{m.float().mean():.3f}"  # noqa: E731
+        iou = (truth & learned).sum() / (truth | learned).sum()
+        print(f"{p.name}: grid RAS {share(truth)}, learned {share(learned)}, misses {share(miss)}", end="")
+        print(f", IoU {iou:.3f}")
         print(f"{'starts':<14} {'pi_RAS':>8} {'lookahead pi_V':>15} {'grid policy':>12}")
         for name, mask in (("misses", miss), ("learned set", learned), ("grid RAS set", truth)):
             x0 = x[mask][: args.rollouts]
