@@ -330,17 +330,22 @@ class StageNetworks(nn.Module):
     def critic_type(self) -> str:
         return self.config["critic"]
 
+    @property
+    def lookahead(self) -> bool:
+        """Whether :meth:`control_policy` looks ahead over candidates (``corners``, a value critic)."""
+        return self.critic_type == "value" and len(self.control_corners) + len(self.disturbance_corners) > 0
+
     def control_policy(self, x: torch.Tensor) -> torch.Tensor:
         """The stage's control: the actor's, or with ``corners`` (``critic="value"``) the candidate
         that wins ``max_u min_d W(f(x, u, d))`` over the actors' actions and the boxes' corners."""
         u = self.control.module(x)
-        if self.critic_type != "value" or not (len(self.control_corners) or len(self.disturbance_corners)):
+        if not self.lookahead:
             return u
         d = self.disturbance.module(x)
         best, best_w = u, None
-        for cu in (u, *(u * 0 + c for c in self.control_corners.to(u))):
+        for cu in (u, *(c.expand_as(u) for c in self.control_corners.to(u))):
             w = None
-            for cd in (d, *(d * 0 + c for c in self.disturbance_corners.to(d))):
+            for cd in (d, *(c.expand_as(d) for c in self.disturbance_corners.to(d))):
                 v = combine_members(self.critic.module.heads(self.problem.step(x, cu, cd))[..., 0])
                 w = v if w is None else torch.minimum(w, v)
             if best_w is not None:  # ties keep the earlier candidate (the actor's first)

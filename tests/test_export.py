@@ -14,10 +14,11 @@ from ras_torchrl.policy import SwitchingPolicy
 NETS = {"critic": "value", "actor_hidden": [32, 32], "critic_hidden": [64, 64], "activation": "silu"}
 
 
-def random_policy(problem, seed=0):
-    """Untrained stages whose H is positive on part of T, so the switch takes both branches."""
+def random_policy(problem, seed=0, corners=0):
+    """Untrained stages whose H is positive on part of T, so the switch takes both branches;
+    ``corners``: their policies a lookahead over the box corners (``network.corners``)."""
     torch.manual_seed(seed)
-    h, v = (StageNetworks(problem, NETS).eval().requires_grad_(False) for _ in range(2))
+    h, v = (StageNetworks(problem, {**NETS, "corners": corners}).eval().requires_grad_(False) for _ in range(2))
     for nets in (h, v):
         last = nets.critic.module.net[-1]
         torch.nn.init.normal_(last.weight, std=0.5)
@@ -27,12 +28,20 @@ def random_policy(problem, seed=0):
     return SwitchingPolicy(problem, h, v, 0.0)
 
 
-@pytest.mark.parametrize("problem_name", ["double_integrator", "harvester"])  # harvester: an angle
-def test_exported_policy_matches_python_on_both_sides_of_the_switch(tmp_path, problem_name):
+# harvester: an angle; with corners, the lookahead through the dynamics is in the exported graph
+@pytest.mark.parametrize("problem_name, corners", [("double_integrator", 0), ("harvester", 0), ("harvester", 4)])
+def test_exported_policy_matches_python_on_both_sides_of_the_switch(tmp_path, problem_name, corners):
     problem = get_problem(problem_name)
-    policy = random_policy(problem)
+    policy = random_policy(problem, corners=corners)
     info = export_policy(policy, tmp_path, check_states=2000)
     assert info["parity_states"]["pi_H_side"] > 0 and info["parity_states"]["pi_V_side"] > 0
+    if corners:  # a lookahead: torch.export only (ONNX Runtime does not load its graph yet)
+        assert not (tmp_path / "pi_ras.onnx").exists()
+        program = torch.export.load(str(tmp_path / "pi_ras.pt2")).module()
+        x = parity_states(policy, 2000, seed=1)
+        with torch.no_grad():
+            assert torch.equal(program(x), policy(x))
+        return
 
     x = parity_states(policy, 10_000, seed=1)  # other states than the export's own check
     hg = policy.hg(x)
