@@ -343,9 +343,9 @@ class StageNetworks(nn.Module):
             return u
         d = self.disturbance.module(x)
         best, best_w = u, None
-        for cu in (u, *(c.expand_as(u) for c in self.control_corners.to(u))):
+        for cu in (u, *(u * 0 + c for c in self.control_corners.to(device=u.device, dtype=u.dtype))):
             w = None
-            for cd in (d, *(c.expand_as(d) for c in self.disturbance_corners.to(d))):
+            for cd in (d, *(d * 0 + c for c in self.disturbance_corners.to(device=d.device, dtype=d.dtype))):
                 v = combine_members(self.critic.module.heads(self.problem.step(x, cu, cd))[..., 0])
                 w = v if w is None else torch.minimum(w, v)
             if best_w is not None:  # ties keep the earlier candidate (the actor's first)

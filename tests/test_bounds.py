@@ -80,10 +80,13 @@ def test_every_binary_bound_holds_its_values(name, affine):
     assert_holds(f(x[..., 0], x[..., 1]), f(pts[..., 0], pts[..., 1]), name)
 
 
-@pytest.mark.parametrize("problem", ["double_integrator", "harvester", "vtol", "dubins"])
-def test_networks_composed_with_the_dynamics_are_bounded(problem):
+@pytest.mark.parametrize(
+    "problem, corners", [("double_integrator", 0), ("harvester", 0), ("vtol", 0), ("dubins", 0), ("dubins", 4)]
+)
+def test_networks_composed_with_the_dynamics_are_bounded(problem, corners):
     """The stage value at the next state, ``W(f(x, pi(x), d))``, and the margins, over cells of
-    the sampling box and the whole disturbance box, hold every sampled value (fresh networks)."""
+    the sampling box and the whole disturbance box, hold every sampled value (fresh networks;
+    ``corners``: a policy that looks ahead over the box corners through the dynamics)."""
     if problem == "dubins":
         from examples.dubins_wind import DubinsWind
 
@@ -92,7 +95,10 @@ def test_networks_composed_with_the_dynamics_are_bounded(problem):
         p = get_problem(problem)
     torch.manual_seed(1)
     nets = StageNetworks(p, {"critic": "value", "actor_hidden": [32, 32], "critic_hidden": [32, 32],
-                             "activation": "silu", "ensemble": 1, "asinh_scale": 0.0}).double()  # fmt: skip
+                             "activation": "silu", "ensemble": 1, "asinh_scale": 0.0,
+                             "corners": corners}).double()  # fmt: skip
+    if corners:  # a critic with a slope, so that the lookahead's choice varies over the cells
+        torch.nn.init.normal_(nets.critic.module.net[-1].weight)
     n = 64
     low, high = p.sample_low.double(), p.sample_high.double()
     lower = low + torch.rand(n, p.state_dim, generator=GEN, dtype=torch.float64) * (high - low) * 0.95
