@@ -81,7 +81,8 @@ def test_every_binary_bound_holds_its_values(name, affine):
 
 
 @pytest.mark.parametrize(
-    "problem, corners", [("double_integrator", 0), ("harvester", 0), ("vtol", 0), ("dubins", 0), ("dubins", 4)]
+    "problem, corners",
+    [("double_integrator", 0), ("harvester", 0), ("vtol", 0), ("dubins", 0), ("dubins", 4)],
 )
 def test_networks_composed_with_the_dynamics_are_bounded(problem, corners):
     """The stage value at the next state, ``W(f(x, pi(x), d))``, and the margins, over cells of

@@ -18,7 +18,8 @@ def random_policy(problem, seed=0, corners=0):
     """Untrained stages whose H is positive on part of T, so the switch takes both branches;
     ``corners``: their policies a lookahead over the box corners (``network.corners``)."""
     torch.manual_seed(seed)
-    h, v = (StageNetworks(problem, {**NETS, "corners": corners}).eval().requires_grad_(False) for _ in range(2))
+    config = {**NETS, "corners": corners}
+    h, v = (StageNetworks(problem, config).eval().requires_grad_(False) for _ in range(2))
     for nets in (h, v):
         last = nets.critic.module.net[-1]
         torch.nn.init.normal_(last.weight, std=0.5)
@@ -29,7 +30,9 @@ def random_policy(problem, seed=0, corners=0):
 
 
 # harvester: an angle; with corners, the lookahead through the dynamics is in the exported graph
-@pytest.mark.parametrize("problem_name, corners", [("double_integrator", 0), ("harvester", 0), ("harvester", 4)])
+@pytest.mark.parametrize(
+    "problem_name, corners", [("double_integrator", 0), ("harvester", 0), ("harvester", 4)]
+)
 def test_exported_policy_matches_python_on_both_sides_of_the_switch(tmp_path, problem_name, corners):
     problem = get_problem(problem_name)
     policy = random_policy(problem, corners=corners)
