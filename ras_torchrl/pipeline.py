@@ -262,6 +262,9 @@ class Pipeline:
             )
             log.info("eval: claims done in %.1f s", time.perf_counter() - start)
             torch.save(counterexamples, self.run_dir / "counterexamples.pt")
+            # the claims first: a failure in the figures below loses none of the evaluation
+            self.save_metrics({**claims, "eval_sources": sources})  # the checkpoints evaluated
+            log.info("claims: %s", claims)
             if self.reference() is not None:
                 start = time.perf_counter()
                 self.write_grid_values(h_nets, v_nets, ra_nets, hg_threshold)
@@ -269,8 +272,6 @@ class Pipeline:
             start = time.perf_counter()
             self.write_figure(h_nets, v_nets, ra_nets, hg_threshold)
             log.info("eval: sets.png written in %.1f s", time.perf_counter() - start)
-        self.save_metrics({**claims, "eval_sources": sources})  # the checkpoints evaluated
-        log.info("claims: %s", claims)
         write_report(self.run_dir, self.problem, self.cfg, self.metrics, counterexamples)
         log.info("eval: report written to %s", self.run_dir / "report.md")
 
