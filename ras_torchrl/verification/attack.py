@@ -17,6 +17,7 @@ import torch
 
 from envs import Problem
 
+from ..networks import box_corners
 from ..progress import bar as progress_bar
 from ..rollout import ras_task_success, reached_target, rollout
 
@@ -90,8 +91,7 @@ def bang_bang(problem: Problem, generator: torch.Generator) -> Policy:
 
 def disturbance_vertices(problem: Problem) -> torch.Tensor:
     """The ``2^m_d`` corners of the disturbance box, shape ``(2^m_d, m_d)``."""
-    pairs = [torch.stack((lo, hi)) for lo, hi in zip(problem.disturbance_low, problem.disturbance_high)]
-    return torch.cartesian_prod(*pairs).reshape(-1, problem.disturbance_dim)
+    return box_corners(problem.disturbance_low, problem.disturbance_high, 2**problem.disturbance_dim)
 
 
 def sampled_worst_case(
