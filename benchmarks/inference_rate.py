@@ -1,7 +1,7 @@
 """Inference rate of ``pi_RAS``: the Python policy against its exported files (``stage=export``).
 
     python benchmarks/inference_rate.py [--problems vtol ...] [--run-dir RUN] [--batch 1024]
-        [--repeats 5] [--threads 1]
+        [--repeats 5] [--threads 1] [--corners 4]
 
 For each problem: calls per second with one state per call (a controller's loop; the paper reports
 1,366 Hz for the harvester and 963 Hz for the VTOL on an RTX A6000 workstation) and states per
@@ -9,7 +9,8 @@ second with ``--batch`` states per call, on ``--threads`` threads (torch and ONN
 of ``--repeats`` runs of at least half a second each. Backends: the Python ``SwitchingPolicy`` (under
 ``torch.inference_mode``), the ``torch.export`` program (``pi_ras.pt2``) and ONNX Runtime
 (``pi_ras.onnx``). Networks: a run's (``--run-dir``, one problem) or untrained at the problem's
-default sizes (``conf/``); the rate does not depend on the weights.
+default sizes (``conf/``, ``--corners``: with ``algo.network.corners``, the one-step lookahead over
+the box corners); the rate does not depend on the weights.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from envs import PROBLEMS, get_problem
+from ras_torchrl.config import register
 from ras_torchrl.export import export_policy
 from ras_torchrl.networks import StageNetworks
 from ras_torchrl.policy import SwitchingPolicy
@@ -32,11 +34,15 @@ from ras_torchrl.policy import SwitchingPolicy
 CONF = Path(__file__).resolve().parents[1] / "conf"
 
 
-def default_policy(name: str) -> SwitchingPolicy:
+def default_policy(name: str, corners: int | None = None) -> SwitchingPolicy:
+    register()  # the configs' schemas
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         algo = compose("config", overrides=[f"env={name}"]).algo
     p = get_problem(name)
-    h, v = (StageNetworks(p, {"critic": algo.critic, **algo.network}).eval() for _ in range(2))
+    config = {"critic": algo.critic, **algo.network}
+    if corners is not None:
+        config["corners"] = corners
+    h, v = (StageNetworks(p, config).eval() for _ in range(2))
     return SwitchingPolicy(p, h, v, algo.hg_threshold)
 
 
@@ -71,6 +77,7 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=1024)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--corners", type=int, default=None, help="algo.network.corners (untrained networks)")
     args = parser.parse_args()
     if args.run_dir is not None and len(args.problems) != 1:
         parser.error("--run-dir needs exactly one --problems")
@@ -80,7 +87,11 @@ def main() -> None:
     print(f"{'problem':<18} {'backend':<13} {'1 state: Hz':>12} {f'batch {args.batch}: states/s':>24}")
     for name in args.problems:
         p = get_problem(name)
-        policy = SwitchingPolicy.from_run_dir(p, args.run_dir) if args.run_dir else default_policy(name)
+        policy = (
+            SwitchingPolicy.from_run_dir(p, args.run_dir)
+            if args.run_dir
+            else default_policy(name, args.corners)
+        )
         policy.requires_grad_(False)
         with tempfile.TemporaryDirectory() as tmp:
             export_policy(policy, Path(tmp), check_states=1000)

@@ -16,6 +16,9 @@ the number of updates from which compiling pays off.
 fresh stage-H network labels ``H_g``, at the problem's sizes) with ``algo.stages.V.batch_size=B``:
 its rate for each ``B``, medians of ``--repeats`` runs, and the cost per update relative to the
 problem's default batch size.
+
+``--corners N``: instead, the same stage-V loop without and with ``algo.stages.V.network.corners=N``
+(the box corners as candidate actions): both rates and the cost per update of the candidates.
 """
 
 from __future__ import annotations
@@ -57,11 +60,12 @@ def loop_rate(problem: str, critic: str, updates: int) -> float:
         return trainer.updates / trainer.train_seconds
 
 
-def stage_v_rate(problem: str, updates: int, batch_size: int | None = None) -> float:
+def stage_v_rate(problem: str, updates: int, batch_size: int | None = None, corners: int = 0) -> float:
     """Updates per second of the value-critic stage-V loop with ``algo.stages.V.batch_size``
-    (``None``: the problem's default)."""
+    (``None``: the problem's default) and ``algo.stages.V.network.corners``."""
     p = get_problem(problem)
     cfg = algo_config(problem, "value", updates, stage="V")
+    cfg.stages.V.network.corners = corners
     if batch_size is not None:
         cfg.stages.V.batch_size = cfg.collector.init_random_frames = batch_size
     h_value = StageNetworks(p, {"critic": "value", **cfg.network}).eval().value()
@@ -100,7 +104,19 @@ def main() -> None:
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument("--compile", action="store_true", help="eager vs torch.compile, end to end")
     mode.add_argument("--batch-sizes", type=int, nargs="+", help="stage-V rate per V batch size")
+    mode.add_argument("--corners", type=int, help="stage-V rate without and with network.corners")
     args = parser.parse_args()
+    if args.corners:
+        print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, median of {args.repeats} runs")
+        print(f"{'problem':<18} {'corners':>8} {'V upd/s':>8} {'cost':>6}")
+        for name in args.problems:
+            rates = {
+                c: statistics.median(stage_v_rate(name, args.updates, corners=c) for _ in range(args.repeats))
+                for c in (0, args.corners)
+            }
+            for c, rate in rates.items():
+                print(f"{name:<18} {c:>8} {rate:>8.1f} {rates[0] / rate:>6.2f}", flush=True)
+        return
     if args.batch_sizes:
         print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, median of {args.repeats} runs")
         print(f"{'problem':<18} {'batch_size':>12} {'V upd/s':>8} {'cost vs default':>16}")

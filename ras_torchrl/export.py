@@ -190,12 +190,6 @@ def export_policy(
     from itself on the whole batch (float32 sums in another order; see :func:`python_batch_noise`),
     and ``parity_on_noise_states``: each ``pi_ras`` file's difference on those same states."""
     check_formats(formats)
-    if "onnx" in formats and (policy.h_nets.lookahead or policy.v_nets.lookahead):
-        log.warning(
-            "export: pi_RAS looks ahead over the box corners (algo.network.corners); ONNX Runtime does "
-            "not load that graph yet (an invalid node name), so it is written as torch.export (.pt2) only"
-        )
-        formats = [f for f in formats if f != "onnx"] or ["torch_export"]
     policy = copy.deepcopy(policy).to("cpu").eval().requires_grad_(False)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

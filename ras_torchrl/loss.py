@@ -33,7 +33,7 @@ from torchrl.objectives.utils import distance_loss, hold_out_net
 from envs import Problem
 
 from .data import H_VALUE
-from .networks import box_corners, combine_members
+from .networks import box_corners, candidate_game, combine_members
 from .targets import TargetRule, bellman_target
 
 LOSS_FUNCTIONS = ("l2", "l1", "smooth_l1")
@@ -185,22 +185,19 @@ class MaxMinDDPGLoss(LossModule):
 
     def _candidate_game(self, x, u, d) -> torch.Tensor:
         """``max_u min_d W'(f(x, u, d))``, every head, over the candidates ``u`` in ``{pi_u'(x)} +
-        control corners`` and ``d`` in ``{pi_d'(x)} + disturbance corners``: a finite max-min, like
-        the grid solver's, that contains the actors' play (``StageNetworks.control_policy`` plays
-        its winner)."""
-        shape, n = x.shape[:-1], x.shape[-1]
-        x, u, d = x.reshape(-1, n), u.reshape(-1, u.shape[-1]), d.reshape(-1, d.shape[-1])
-        b = x.shape[0]
-        cu = torch.cat((u[None], self.control_corners[:, None].expand(-1, b, -1)))
-        cd = torch.cat((d[None], self.disturbance_corners[:, None].expand(-1, b, -1)))
-        nu, nd = cu.shape[0], cd.shape[0]
-        nxt = self.problem.step(
-            x.expand(nu, nd, b, n), cu[:, None].expand(-1, nd, -1, -1), cd[None].expand(nu, -1, -1, -1)
-        )
+        control corners`` and ``d`` in ``{pi_d'(x)} + disturbance corners`` (:func:`candidate_game`:
+        the actors' play is one of them; ``StageNetworks.control_policy`` plays the winner)."""
         with self.target_critic_params.to_module(self.critic):
-            heads = self.critic.module.heads(nxt)  # [nu, nd, B, members, heads]
-        w = combine_members(heads.transpose(-1, -2)).squeeze(-1)  # [nu, nd, B, heads]
-        return w.amin(1).amax(0).reshape(*shape, -1)
+            _, w = candidate_game(
+                self.problem,
+                lambda nxt: combine_members(self.critic.module.heads(nxt).transpose(-1, -2)).squeeze(-1),
+                x,
+                u,
+                d,
+                self.control_corners,
+                self.disturbance_corners,
+            )
+        return w.amin(1).amax(0)
 
     def targets(self, td: TensorDictBase) -> torch.Tensor:
         """The stage's Bellman target at the batch for every head, ``[B, 1, heads]``: one backup

@@ -282,6 +282,34 @@ def box_corners(low: torch.Tensor, high: torch.Tensor, most: int) -> torch.Tenso
     return torch.cartesian_prod(*pairs).reshape(-1, m)
 
 
+#: rows per critic call in :func:`candidate_game`: the candidates' next states go through the critic
+#: in batches that stay in a CPU's cache (benchmarks/inference_rate.py --corners)
+CHUNK = 1024
+
+
+def candidate_game(problem: Problem, value, x, u, d, control_corners, disturbance_corners):
+    """The finite game of a one-step lookahead at ``x`` (``[..., n]``): the control candidates
+    ``cu`` (``[nu, ..., m_u]``: the actor's ``u``, then ``control_corners``) and ``value(f(x, cu,
+    cd))`` for every pair with the disturbance candidates (``d``, then ``disturbance_corners``),
+    ``[nu, nd, ..., k]``, in one batched call of ``value``. ``max_u min_d`` over it is the grid
+    solver's backup over these actions."""
+    shape, n = x.shape[:-1], x.shape[-1]
+    x, u, d = x.reshape(-1, n), u.reshape(-1, u.shape[-1]), d.reshape(-1, d.shape[-1])
+    b = x.shape[0]
+    cu = torch.cat((u[None], control_corners[:, None].expand(-1, b, -1)))
+    cd = torch.cat((d[None], disturbance_corners[:, None].expand(-1, b, -1)))
+    nu, nd = cu.shape[0], cd.shape[0]
+    nxt = problem.step(
+        x.expand(nu, nd, b, n), cu[:, None].expand(-1, nd, -1, -1), cd[None].expand(nu, -1, -1, -1)
+    )
+    flat = nxt.reshape(nu * nd * b, n)
+    if torch.compiler.is_compiling() or torch.compiler.is_exporting() or len(flat) <= CHUNK:
+        w = value(flat)  # a traced graph keeps its batch dynamic: one call
+    else:
+        w = torch.cat([value(c) for c in flat.split(CHUNK)])
+    return cu.reshape(nu, *shape, -1), w.reshape(nu, nd, *shape, -1)
+
+
 class StageNetworks(nn.Module):
     """The three networks of one stage, built from a plain config dict (stored in checkpoints).
 
@@ -341,17 +369,20 @@ class StageNetworks(nn.Module):
         u = self.control.module(x)
         if not self.lookahead:
             return u
-        d = self.disturbance.module(x)
-        best, best_w = u, None
-        for cu in (u, *(u * 0 + c for c in self.control_corners.to(device=u.device, dtype=u.dtype))):
-            w = None
-            for cd in (d, *(d * 0 + c for c in self.disturbance_corners.to(device=d.device, dtype=d.dtype))):
-                v = combine_members(self.critic.module.heads(self.problem.step(x, cu, cd))[..., 0])
-                w = v if w is None else torch.minimum(w, v)
-            if best_w is not None:  # ties keep the earlier candidate (the actor's first)
-                best = torch.where(w > best_w, cu, best)
-                w = torch.maximum(w, best_w)
-            best_w = w
+        cu, w = candidate_game(
+            self.problem,
+            lambda nxt: combine_members(self.critic.module.heads(nxt)[..., 0]),
+            x,
+            u,
+            self.disturbance.module(x),
+            self.control_corners.to(device=u.device, dtype=u.dtype),
+            self.disturbance_corners.to(device=u.device, dtype=u.dtype),
+        )
+        w = w.amin(1)  # [nu, ..., 1]: each control candidate's worst case
+        best, best_w = cu[0], w[0]
+        for i in range(1, cu.shape[0]):  # ties keep the earlier candidate (the actor's first)
+            best = torch.where(w[i] > best_w, cu[i], best)
+            best_w = torch.maximum(w[i], best_w)
         return best
 
     def disturbance_policy(self, x: torch.Tensor) -> torch.Tensor:

@@ -38,14 +38,6 @@ def test_exported_policy_matches_python_on_both_sides_of_the_switch(tmp_path, pr
     policy = random_policy(problem, corners=corners)
     info = export_policy(policy, tmp_path, check_states=2000)
     assert info["parity_states"]["pi_H_side"] > 0 and info["parity_states"]["pi_V_side"] > 0
-    if corners:  # a lookahead: torch.export only (ONNX Runtime does not load its graph yet)
-        assert not (tmp_path / "pi_ras.onnx").exists()
-        program = torch.export.load(str(tmp_path / "pi_ras.pt2")).module()
-        x = parity_states(policy, 2000, seed=1)
-        with torch.no_grad():
-            assert torch.equal(program(x), policy(x))
-        return
-
     x = parity_states(policy, 10_000, seed=1)  # other states than the export's own check
     hg = policy.hg(x)
     assert (hg > 0).sum() > 100 and (hg <= 0).sum() > 100

@@ -17,7 +17,7 @@ from ras_torchrl.checkpoint import (
 )
 from ras_torchrl.data import H_VALUE, transitions
 from ras_torchrl.loss import MaxMinDDPGLoss, reverse_gradient
-from ras_torchrl.networks import StageNetworks, box_corners
+from ras_torchrl.networks import CHUNK, StageNetworks, box_corners
 from ras_torchrl.policy import SwitchingPolicy
 from ras_torchrl.reachability import scale_reach
 from ras_torchrl.targets import TargetRule, bellman_target, transform_hg
@@ -446,15 +446,17 @@ def test_corner_candidates_give_the_targets_max_min_and_the_policy_its_winner():
     loss = MaxMinDDPGLoss(
         nets.control, nets.disturbance, nets.critic, TargetRule("H"), p, "value", 0.95, corners=4
     )
-    x = p.sample(64, generator=torch.Generator().manual_seed(3))
+    # 128 states x 15 candidate pairs: more rows than one critic call takes (networks.CHUNK)
+    x = p.sample(128, generator=torch.Generator().manual_seed(3))
     with torch.no_grad():
         cu, cd = candidates(p, nets, x)
+        assert len(cu) * len(cd) * len(x) > CHUNK
         w = torch.stack([torch.stack([nets.value()(p.step(x, u, d))[:, 0] for d in cd]) for u in cu])
         robust = w.amin(1)  # [Cu, B]: each control against its worst candidate disturbance
         # the targets' next value (target networks = online ones, as built): max_u min_d
         torch.testing.assert_close(loss._next_values(batch(p, x))[:, 0, -1], robust.amax(0))
         # the policy plays the winner, and the corners beat the actor somewhere
-        torch.testing.assert_close(nets.control_policy(x), cu[robust.argmax(0), torch.arange(64)])
+        torch.testing.assert_close(nets.control_policy(x), cu[robust.argmax(0), torch.arange(128)])
         assert (robust.argmax(0) > 0).any()
     # a box with more corners than allowed adds none: the actors alone
     assert box_corners(p.control_low, p.control_high, 3).shape == (0, 2)
