@@ -59,7 +59,7 @@ def write_json(path: Path, data: dict) -> None:
     atomic_write(path, lambda f: json.dump(data, f, indent=2, sort_keys=True), mode="w")
 
 
-def _plain(value):
+def plain_data(value):
     """Tuples and tensors as lists, so constants compare alike before and after a ``torch.save``
     round trip."""
     return json.loads(json.dumps(value, default=lambda v: v.tolist() if hasattr(v, "tolist") else repr(v)))
@@ -87,7 +87,7 @@ def load_checkpoint(path: Path, problem=None, stage: str | None = None) -> dict:
     if stage is not None and ckpt["stage"] != stage:
         raise CheckpointError(f"{path} is a stage-{ckpt['stage']} checkpoint, expected stage {stage}")
     if problem is not None and not isinstance(problem, str):
-        trained, configured = _plain(ckpt["problem"]), _plain(problem.describe())
+        trained, configured = plain_data(ckpt["problem"]), plain_data(problem.describe())
         # constants a newer problem class added are not in older checkpoints: compare the shared ones
         differ = sorted(k for k in trained.keys() & configured.keys() if trained[k] != configured[k])
         if differ:

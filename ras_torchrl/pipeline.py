@@ -128,16 +128,17 @@ class Pipeline:
             from .tabular.solver import solve_from_config
 
             grid = self.cfg.eval.grid
-            log.info("solving the tabular reference on a %d-point grid", grid.resolution)
+            log.info("tabular reference on a %d-point grid", grid.resolution)
             start = time.perf_counter()
             self._reference = solve_from_config(
                 self.problem,
                 grid,
+                cache=self.run_dir / "grid_reference.pt",  # every stage of the run solves it once
                 gamma=self.cfg.algo.gamma,
                 device=self.device,
                 progress=self.cfg.progress_bar,
             )
-            log.info("tabular reference solved in %.1f s", time.perf_counter() - start)
+            log.info("tabular reference ready in %.1f s", time.perf_counter() - start)
         return self._reference
 
     def source(self, stage: str):

@@ -534,8 +534,11 @@ def test_a_run_directory_is_never_trained_over(tmp_path):
     proc = run([*args, "resume=true"], check=False)
     assert proc.returncode != 0 and "holds H_best.pt but no H_last.pt" in proc.stderr
     assert (tmp_path / "checkpoints" / "H_best.pt").read_bytes() == best
-    run([*TINY, "stage=V", "resume=true", f"hydra.run.dir={tmp_path}"])  # H is not trained: its best serves
+    proc = run(
+        [*TINY, "stage=V", "resume=true", f"hydra.run.dir={tmp_path}"]
+    )  # H is not trained: its best serves
     assert (tmp_path / "checkpoints" / "V_best.pt").is_file()
+    assert "grid solution loaded from" in proc.stdout + proc.stderr  # stage H solved it once
     # nothing to continue (a mistyped path, or a sweep's job that never started): said, then a new run
     proc = run([*TINY, "stage=H", "resume=true", f"hydra.run.dir={tmp_path / 'new'}"])
     assert "holds no checkpoints: this is a new run" in proc.stdout + proc.stderr

@@ -152,3 +152,40 @@ def test_rollout_checks_protocol(problem):
     assert ras_task_success(problem, states).tolist() == [True, False, False]
     assert reached_target(problem, states).tolist() == [True, False, True]
     assert math.isclose(float(states[-1, 2, 0]), 0.9 + 20 * 0.1 * 1.0, rel_tol=1e-5)
+
+
+def test_a_saved_grid_solution_is_reused_only_for_the_same_problem_and_settings(tmp_path, monkeypatch):
+    """``solve_from_config(cache=)``: the second call loads what the first solved; other settings,
+    constants or dynamics solve again (and replace the file)."""
+    from ras_torchrl.tabular import solver
+
+    cfg = {**CFG, "resolution": 41, "device": "cpu"}
+    path = tmp_path / "grid_reference.pt"
+    p = envs.get_problem("double_integrator")
+    first = solver.solve_from_config(p, cfg, cache=path, gamma=0.95)
+    assert path.is_file()
+    solves = []
+    real_solve = solver.solve
+    monkeypatch.setattr(solver, "solve", lambda *a, **k: solves.append(k) or real_solve(*a, **k))
+    again = solver.solve_from_config(p, cfg, cache=path, gamma=0.95, progress=True)
+    assert solves == []
+    for key in ("H_margin", "H", "H_g", "V", "V_RA"):
+        assert torch.equal(getattr(again, key), getattr(first, key))
+    assert again.volumes() == first.volumes() and again.convergence == first.convergence
+
+    solver.solve_from_config(p, cfg, cache=path, gamma=0.9)  # another discount
+    assert len(solves) == 1
+    other = envs.get_problem("double_integrator", d_max=1.0)  # another constant
+    solver.solve_from_config(other, cfg, cache=path, gamma=0.9)
+    assert len(solves) == 2
+
+    class Faster(type(p)):  # the same name and constants, other dynamics (an edited user class)
+        def step(self, x, u, d):
+            return super().step(x, 2 * u, d)
+
+    solver.solve_from_config(Faster(), cfg, cache=path, gamma=0.9)
+    solver.solve_from_config(Faster(), cfg, cache=path, gamma=0.9)  # now saved: loaded
+    assert len(solves) == 3
+    path.write_bytes(b"not a solution")  # unreadable: a warning, and solved again
+    solver.solve_from_config(p, cfg, cache=path, gamma=0.95)
+    assert len(solves) == 4

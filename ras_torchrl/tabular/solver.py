@@ -13,9 +13,11 @@ from __future__ import annotations
 import dataclasses
 import logging
 import time
+from pathlib import Path
 
 import torch
 
+from ..checkpoint import atomic_write, plain_data
 from ..progress import bar as progress_bar
 from ..reachability import scale_reach
 from .actions import action_set
@@ -182,10 +184,13 @@ def solve(
 THREE_D_KEYS = ("resolution", "control_points", "disturbance_points")
 
 
-def solve_from_config(problem, cfg, **overrides) -> TabularSolution:
+def solve_from_config(problem, cfg, cache: str | Path | None = None, **overrides) -> TabularSolution:
     """``solve`` with the keys of ``conf/algo/tabular.yaml`` (``overrides`` take precedence, e.g.
     ``progress``, the ``progress_bar`` setting); a 3-D
-    problem takes ``resolution``, ``control_points`` and ``disturbance_points`` from ``three_d``."""
+    problem takes ``resolution``, ``control_points`` and ``disturbance_points`` from ``three_d``.
+
+    ``cache``: a file that keeps the solution (:func:`save_solution`); a later call with the same
+    problem (name, constants and dynamics) and settings loads it instead of solving again."""
     keys = (
         "resolution",
         "control_points",
@@ -202,4 +207,100 @@ def solve_from_config(problem, cfg, **overrides) -> TabularSolution:
         if unknown:
             raise ValueError(f"unknown key(s) {unknown} in three_d; valid: {', '.join(THREE_D_KEYS)}")
         settings.update({k: three_d[k] for k in three_d if three_d[k] is not None})
-    return solve(problem, **{**settings, **overrides})
+    settings.update(overrides)
+    if cache is not None and (solution := load_solution(cache, problem, settings)) is not None:
+        return solution
+    solution = solve(problem, **settings)
+    if cache is not None:
+        save_solution(cache, solution, settings)
+    return solution
+
+
+# ----------------------------------------------------------------- the cached solution
+#: the layout of a saved solution; a file of another layout is solved again
+CACHE_FORMAT = 1
+_VALUES = ("H_margin", "H", "H_g", "V", "V_RA")
+
+
+def problem_fingerprint(problem) -> torch.Tensor:
+    """The problem's ``f``, ``g`` and ``l`` at 64 fixed states and actions: a saved solution is
+    only reused for the same dynamics and margins, not only the same name and constants (a user's
+    problem class may change between runs)."""
+    gen = torch.Generator().manual_seed(0)
+    x = problem.sample(64, generator=gen)
+
+    def action(low, high):
+        return low + (high - low) * torch.rand(64, low.numel(), generator=gen)
+
+    u, d = (
+        action(problem.control_low, problem.control_high),
+        action(problem.disturbance_low, problem.disturbance_high),
+    )
+    columns = (problem.step(x, u, d), problem.target_margin(x), problem.safety_margin(x))
+    return torch.cat([c.reshape(64, -1) for c in columns], dim=1).double()
+
+
+def _key(problem, settings: dict) -> dict:
+    """What a saved solution must match: the problem's constants and the solver's settings (not
+    ``progress``, which changes nothing in the result)."""
+    return plain_data(
+        {"problem": problem.describe(), "settings": {k: v for k, v in settings.items() if k != "progress"}}
+    )
+
+
+def save_solution(path: str | Path, solution: TabularSolution, settings: dict) -> None:
+    """Write ``solution`` (solved with ``settings``) to ``path`` atomically."""
+    payload = {
+        "format": CACHE_FORMAT,
+        "key": _key(solution.problem, settings),
+        "fingerprint": problem_fingerprint(solution.problem),
+        "values": {k: getattr(solution, k) for k in _VALUES if getattr(solution, k) is not None},
+        "controls": solution.controls,
+        "disturbances": solution.disturbances,
+        "gamma": solution.gamma,
+        "convergence": {k: dataclasses.asdict(c) for k, c in solution.convergence.items()},
+        "setup_seconds": solution.setup_seconds,
+    }
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(path, lambda f: torch.save(payload, f))
+
+
+def load_solution(path: str | Path, problem, settings: dict) -> TabularSolution | None:
+    """The solution saved at ``path`` if it was solved for ``problem`` with ``settings``, else
+    ``None`` (no file, another problem or settings, or an unreadable file: a warning)."""
+    path = Path(path)
+    if not path.is_file():
+        return None
+    try:
+        saved = torch.load(path, map_location="cpu", weights_only=True)
+        matches = (
+            saved["format"] == CACHE_FORMAT
+            and saved["key"] == _key(problem, settings)
+            and torch.allclose(
+                saved["fingerprint"], problem_fingerprint(problem), rtol=0, atol=1e-9, equal_nan=True
+            )
+        )
+    except Exception as exc:  # a truncated or foreign file: solve again, and say so
+        log.warning("cannot read the saved grid solution %s (%s): solving again", path, exc)
+        return None
+    if not matches:
+        log.info("the grid solution saved at %s is for another problem or settings: solving again", path)
+        return None
+    device = settings.get("device", "cpu")
+    values = {k: saved["values"].get(k) for k in _VALUES}
+    values = {k: None if v is None else v.to(device) for k, v in values.items()}
+    grid = make_grid(problem, settings["resolution"], dtype=values["V"].dtype, device=device)
+    convergence = {k: Convergence(**c) for k, c in saved["convergence"].items()}
+    log.info("grid solution loaded from %s (solved there in %.1f s)", path, saved["setup_seconds"]
+             + sum(c.seconds for c in convergence.values()))  # fmt: skip
+    return TabularSolution(
+        problem,
+        grid,
+        saved["controls"].to(device),
+        saved["disturbances"].to(device),
+        saved["gamma"],
+        convergence=convergence,
+        setup_seconds=saved["setup_seconds"],
+        **values,
+    )
