@@ -14,7 +14,9 @@ from the misses, from the learned set and from the grid's set, the success of th
 - the grid's own switching policy (an upper reference).
 
 A policy that fails where the grid's succeeds, and that the lookahead on the same ``V`` repairs, is a
-policy (actor) gap, not a value gap.
+policy (actor) gap, not a value gap. ``stage=eval`` reports the first two on the misses
+(``eval.policy_gap``, ``ras_torchrl/verification/policy_gap.py``); this script adds the grid's
+policy and the other groups of starts.
 """
 
 from __future__ import annotations
@@ -25,18 +27,10 @@ import torch
 from omegaconf import OmegaConf
 
 from envs import problem_from_config
-from ras_torchrl.networks import StageNetworks
 from ras_torchrl.policy import SwitchingPolicy
 from ras_torchrl.rollout import ras_task_success, rollout
 from ras_torchrl.tabular import policies
 from ras_torchrl.tabular.solver import solve_from_config
-
-
-def with_corners(nets: StageNetworks, problem, corners: int) -> StageNetworks:
-    """The same networks, their policy a lookahead over ``corners`` box corners."""
-    out = StageNetworks(problem, {**nets.config, "corners": corners})
-    out.load_state_dict(nets.state_dict())
-    return out.eval().requires_grad_(False)
 
 
 def main() -> None:
@@ -50,7 +44,7 @@ def main() -> None:
     p = problem_from_config(cfg.env.name, cfg.env.get("problem"), cfg.env.get("overrides"))
     steps = args.steps or cfg.eval.steps
     pi = SwitchingPolicy.from_run_dir(p, args.run_dir, args.run_dir)
-    look = SwitchingPolicy(p, pi.h_nets, with_corners(pi.v_nets, p, 4), pi.hg_threshold)
+    look = SwitchingPolicy(p, pi.h_nets, pi.v_nets.with_corners(4), pi.hg_threshold)
     ref = solve_from_config(p, cfg.eval.grid, gamma=cfg.algo.gamma, device="cpu", progress=False)
     grid = policies.GridSwitchingPolicy(ref)
     x = p.sample(args.starts, generator=torch.Generator().manual_seed(1))

@@ -86,6 +86,11 @@ eval:
   # 2-D and 3-D problems: compare with the tabular sets (IoU) on the grid of eval.grid
   # (= algo/tabular.yaml; 3-D problems use eval.grid.three_d)
   grid_reference: true
+  # policy or value (with the grid reference): from up to this many starts in the grid's RAS set
+  # that {V > 0} misses, the success of pi_RAS and of pi_RAS looking one step ahead over the box
+  # corners on the same V (ras_torchrl/verification/policy_gap.py); a clear gap warns that the actor
+  # limits the set (algo.stages.V.network.corners). 0: off
+  policy_gap: 500
 
 # stage=export (the last step of stage=all): pi_RAS and the stage values in <run dir>/export/
 export:

@@ -210,6 +210,7 @@ class EvalConfig:
     train_states: int = MISSING
     train_steps: int = MISSING
     grid_reference: bool = MISSING
+    policy_gap: int = MISSING
 
 
 @dataclass
@@ -400,7 +401,7 @@ def validate_ddpg(algo: DictConfig) -> None:
 def validate_eval(e: DictConfig) -> None:
     """The ``eval:`` keys: adversary names, sample sizes and every adversary's budget."""
     check_adversaries(e.adversaries, "eval.adversaries")
-    sizes = ("n_inside", "n_outside", "worst_case_samples", "plot_counterexamples")
+    sizes = ("n_inside", "n_outside", "worst_case_samples", "plot_counterexamples", "policy_gap")
     _at_least({f"eval.{k}": e[k] for k in sizes}, 0)
     _at_least(
         {

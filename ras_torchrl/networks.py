@@ -388,6 +388,13 @@ class StageNetworks(nn.Module):
     def disturbance_policy(self, x: torch.Tensor) -> torch.Tensor:
         return self.disturbance.module(x)
 
+    def with_corners(self, corners: int) -> StageNetworks:
+        """A copy of these networks whose policy looks ahead over the boxes with at most
+        ``corners`` corners (``config["corners"]``); evaluation mode, no gradients."""
+        out = StageNetworks(self.problem, {**self.config, "corners": corners})
+        out.load_state_dict(self.state_dict())
+        return out.to(next(self.parameters()).device).eval().requires_grad_(False)
+
     def value(self) -> StageValue:
         """``x -> W(x)``: the stage's learned value function (H, V or V_RA)."""
         return StageValue(self.critic_type, self.critic.module, self.control.module, self.disturbance.module)

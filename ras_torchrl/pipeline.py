@@ -40,6 +40,7 @@ from .verification.certify import certify, summarize
 from .verification.claims import evaluate_claims
 from .verification.falsifier import GradientSettings
 from .verification.grid_reference import grid_sets, learned_values_on_grid
+from .verification.policy_gap import actor_limits_the_set, policy_gap
 from .verification.set_quality import SetEvaluator
 
 log = logging.getLogger(__name__)
@@ -266,6 +267,7 @@ class Pipeline:
             # the claims first: a failure in the figures below loses none of the evaluation
             self.save_metrics({**claims, "eval_sources": sources})  # the checkpoints evaluated
             log.info("claims: %s", claims)
+            self.policy_or_value(pi_ras, deadline)
             if self.reference() is not None:
                 start = time.perf_counter()
                 self.write_grid_values(h_nets, v_nets, ra_nets, hg_threshold)
@@ -275,6 +277,32 @@ class Pipeline:
             log.info("eval: sets.png written in %.1f s", time.perf_counter() - start)
         write_report(self.run_dir, self.problem, self.cfg, self.metrics, counterexamples)
         log.info("eval: report written to %s", self.run_dir / "report.md")
+
+    def policy_or_value(self, pi_ras: SwitchingPolicy, deadline: float | None) -> None:
+        """``policy_gap_*`` (``eval.policy_gap``, 2-D and 3-D problems with the grid reference):
+        whether the starts the learned set misses are the actor's or the value's, with a warning
+        when the actor limits the set."""
+        e = self.cfg.eval
+        truth = self.grid_ras_set()
+        if truth is None or not e.policy_gap or pi_ras.v_nets.lookahead:
+            return
+        if deadline is not None and time.monotonic() >= deadline:
+            log.info("eval: policy or value skipped, the time budget is spent")
+            return
+        start = time.perf_counter()
+        gap = policy_gap(self.problem, pi_ras, truth, e.policy_gap, e.steps, self.cfg.seed)
+        self.save_metrics(gap)
+        log.info("eval: policy or value %s in %.1f s", gap, time.perf_counter() - start)
+        if actor_limits_the_set(gap):
+            log.warning(
+                "from %d starts of the grid's RAS set that {V > 0} misses, pi_RAS succeeds from %.2f and "
+                "the same pi_RAS looking one step ahead over the box corners from %.2f: the actor limits the "
+                "set; training stages V and RA with algo.stages.V.network.corners=4 "
+                "algo.stages.RA.network.corners=4 may lift it (docs/ablations.md)",
+                gap["policy_gap_starts"],
+                gap["policy_gap_pi_ras"],
+                gap["policy_gap_lookahead"],
+            )
 
     def switching_policy(self, step: str) -> tuple[SwitchingPolicy, dict]:
         """``pi_RAS`` of the stage-H and stage-V checkpoints (both checked before either is built)

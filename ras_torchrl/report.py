@@ -30,6 +30,7 @@ from .checkpoint import run_dir_of  # noqa: E402
 from .figures import draw_regions  # noqa: E402
 from .rollout import first_step  # noqa: E402
 from .stages import STAGES  # noqa: E402
+from .verification.policy_gap import actor_limits_the_set  # noqa: E402
 
 #: columns of the adversary table: (header, metric key before the adversary suffix)
 COLUMNS = (
@@ -235,6 +236,30 @@ def baseline_lines(metrics: dict) -> list[str]:
     ]
 
 
+def policy_gap_lines(metrics: dict) -> list[str]:
+    """Policy or value: whether the starts the learned set misses are the actor's or the value's."""
+    if "policy_gap_misses" not in metrics:
+        return []
+    n, share = metrics["policy_gap_starts"], fmt(metrics["policy_gap_misses"])
+    out = ["### Policy or value", ""]
+    if not n:
+        return out + [f"The learned RAS set misses none of the grid's sampled RAS starts ({share}).", ""]
+    pi, look = fmt(metrics["policy_gap_pi_ras"]), fmt(metrics["policy_gap_lookahead"])
+    line = (
+        f"{share} of the sampling box lies in the grid's RAS set but not in `{{V > 0}}`. From {n} of "
+        f"these starts (learned disturbance), `pi_RAS` succeeds from {pi}, and the same `pi_RAS` "
+        f"looking one step ahead over the box corners on the same `V` from {look}."
+    )
+    if actor_limits_the_set(metrics):
+        line += (
+            " **The actor limits the set**: stages V and RA trained with the corners as candidates "
+            "(`algo.stages.V.network.corners=4 algo.stages.RA.network.corners=4`) may lift it."
+        )
+    else:
+        line += " The lookahead adds little: what the set misses is the value's, not the actor's."
+    return out + [line, ""]
+
+
 def falsifier_lines(metrics: dict, run_dir: Path) -> list[str]:
     """The gradient falsifier's search: how many steps, and whether it had stopped finding failures."""
     lines = []
@@ -308,6 +333,7 @@ def write_report(run_dir, problem: Problem, cfg, metrics: dict, counterexamples:
     ]
     if ious:
         out += ["; ".join(ious) + ".", ""]
+    out += policy_gap_lines(metrics)
     if (run_dir / "sets.png").is_file():
         out += [
             "![learned sets](sets.png)",

@@ -100,6 +100,9 @@ def test_stage_all_writes_checkpoints_metrics_and_grid_values(tmp_path):
     assert found["ras"]["strongest"]["disturbances"].shape[1:] == (50, 1)
     report = (tmp_path / "report.md").read_text()
     assert "| strongest |" in report and "logger=none" in report  # no CSV logs: no learning curves
+    # policy or value: the misses of the learned set rolled out with and without the lookahead
+    assert 0 <= metrics["policy_gap_misses"] <= 1 and "### Policy or value" in report
+    assert metrics["policy_gap_starts"] == 0 or 0 <= metrics["policy_gap_lookahead"] <= 1
     # the exported controller: both formats of pi_RAS and of the values, checked at export
     info = json.loads((tmp_path / "export" / "export.json").read_text())
     assert set(info["files"]) == {f"{n}_{f}" for n in ("pi_ras", "values") for f in ("onnx", "torch_export")}
