@@ -282,8 +282,8 @@ def box_corners(low: torch.Tensor, high: torch.Tensor, most: int) -> torch.Tenso
     return torch.cartesian_prod(*pairs).reshape(-1, m)
 
 
-#: rows per critic call in :func:`candidate_game`: the candidates' next states go through the critic
-#: in batches that stay in a CPU's cache (benchmarks/inference_rate.py --corners)
+#: rows per critic call in :func:`candidate_game` on a CPU: the candidates' next states go through the
+#: critic in batches that stay in its cache (benchmarks/inference_rate.py --corners)
 CHUNK = 1024
 
 
@@ -303,8 +303,9 @@ def candidate_game(problem: Problem, value, x, u, d, control_corners, disturbanc
         x.expand(nu, nd, b, n), cu[:, None].expand(-1, nd, -1, -1), cd[None].expand(nu, -1, -1, -1)
     )
     flat = nxt.reshape(nu * nd * b, n)
-    if torch.compiler.is_compiling() or torch.compiler.is_exporting() or len(flat) <= CHUNK:
-        w = value(flat)  # a traced graph keeps its batch dynamic: one call
+    one_call = torch.compiler.is_compiling() or torch.compiler.is_exporting() or flat.device.type != "cpu"
+    if one_call or len(flat) <= CHUNK:
+        w = value(flat)  # a traced graph keeps its batch dynamic, and a GPU takes the batch whole
     else:
         w = torch.cat([value(c) for c in flat.split(CHUNK)])
     return cu.reshape(nu, *shape, -1), w.reshape(nu, nd, *shape, -1)

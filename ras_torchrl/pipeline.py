@@ -40,7 +40,7 @@ from .verification.certify import certify, summarize
 from .verification.claims import evaluate_claims
 from .verification.falsifier import GradientSettings
 from .verification.grid_reference import grid_sets, learned_values_on_grid
-from .verification.policy_gap import actor_limits_the_set, policy_gap
+from .verification.policy_gap import actor_limits_the_set, lookahead_networks, policy_gap
 from .verification.set_quality import SetEvaluator
 
 log = logging.getLogger(__name__)
@@ -283,8 +283,15 @@ class Pipeline:
         whether the starts the learned set misses are the actor's or the value's, with a warning
         when the actor limits the set."""
         e = self.cfg.eval
+        stale = [k for k in self.metrics if k.startswith("policy_gap_")]
+        if stale:  # an earlier evaluation's figures are not this one's
+            self.metrics = {k: v for k, v in self.metrics.items() if k not in stale}
+            self.save_metrics({})
         truth = self.grid_ras_set()
         if truth is None or not e.policy_gap or pi_ras.v_nets.lookahead:
+            return
+        if lookahead_networks(pi_ras.v_nets) is None:
+            log.info("eval: policy or value skipped: a Q critic, or a control box of more than 4 corners")
             return
         if deadline is not None and time.monotonic() >= deadline:
             log.info("eval: policy or value skipped, the time budget is spent")

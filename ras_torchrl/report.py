@@ -30,7 +30,7 @@ from .checkpoint import run_dir_of  # noqa: E402
 from .figures import draw_regions  # noqa: E402
 from .rollout import first_step  # noqa: E402
 from .stages import STAGES  # noqa: E402
-from .verification.policy_gap import actor_limits_the_set  # noqa: E402
+from .verification.policy_gap import MIN_STARTS, actor_limits_the_set  # noqa: E402
 
 #: columns of the adversary table: (header, metric key before the adversary suffix)
 COLUMNS = (
@@ -250,7 +250,9 @@ def policy_gap_lines(metrics: dict) -> list[str]:
         f"these starts (learned disturbance), `pi_RAS` succeeds from {pi}, and the same `pi_RAS` "
         f"looking one step ahead over the box corners on the same `V` from {look}."
     )
-    if actor_limits_the_set(metrics):
+    if n < MIN_STARTS:
+        line += f" Too few starts to tell the actor's share from the value's (fewer than {MIN_STARTS})."
+    elif actor_limits_the_set(metrics):
         line += (
             " **The actor limits the set**: stages V and RA trained with the corners as candidates "
             "(`algo.stages.V.network.corners=4 algo.stages.RA.network.corners=4`) may lift it."

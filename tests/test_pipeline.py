@@ -117,6 +117,11 @@ def test_stage_all_writes_checkpoints_metrics_and_grid_values(tmp_path):
 
     assert OmegaConf.load(tmp_path / "config.yaml").stage == "all"
     assert OmegaConf.load(tmp_path / "config_export.yaml").stage == "export"
+    # stage=eval again without the diagnostic: the earlier evaluation's policy_gap_* figures go
+    run([*TINY, "stage=eval", "eval.policy_gap=0", "eval.adversaries=[]", f"hydra.run.dir={tmp_path}"])
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert not [k for k in metrics if k.startswith("policy_gap_")]
+    assert "### Policy or value" not in (tmp_path / "report.md").read_text()
     # stage=certify in the run directory: the certificate's files, metrics and report section
     run([*TINY, "stage=certify", "certify.cells=1024", "certify.splits=1", "certify.samples=5000",
          f"hydra.run.dir={tmp_path}"])  # fmt: skip

@@ -1,6 +1,7 @@
 """Policy or value (``eval.policy_gap``): the misses of a learned set under ``pi_RAS`` and under its
 one-step lookahead over the box corners."""
 
+import pytest
 import torch
 from torch import nn
 
@@ -9,7 +10,7 @@ from ras_torchrl.networks import StageNetworks
 from ras_torchrl.policy import SwitchingPolicy
 from ras_torchrl.report import policy_gap_lines
 from ras_torchrl.rollout import ras_task_success, rollout
-from ras_torchrl.verification.policy_gap import actor_limits_the_set, policy_gap
+from ras_torchrl.verification.policy_gap import actor_limits_the_set, lookahead_networks, policy_gap
 
 NET = {"critic": "value", "actor_hidden": [16, 16], "critic_hidden": [32, 32], "activation": "silu"}
 
@@ -53,3 +54,17 @@ def test_the_actor_is_blamed_only_for_a_clear_gap_from_enough_starts():
     assert not actor_limits_the_set({**base, "policy_gap_lookahead": 0.45})
     assert "the value's, not the actor's" in "".join(policy_gap_lines({**base, "policy_gap_lookahead": 0.45}))
     assert not actor_limits_the_set({**base, "policy_gap_starts": 20, "policy_gap_lookahead": 0.9})
+    assert "Too few starts" in "".join(policy_gap_lines({**base, "policy_gap_starts": 20, "policy_gap_lookahead": 0.9}))
+
+
+def test_no_lookahead_no_diagnostic():
+    """A Q critic, or a control box of more than 4 corners (the VTOL's 4-D thrusts), cannot look
+    ahead over the control corners: the diagnostic is not run rather than blame the value."""
+    p = get_problem("double_integrator")
+    assert lookahead_networks(StageNetworks(p, NET)) is not None
+    assert lookahead_networks(StageNetworks(p, {**NET, "critic": "q"})) is None
+    vtol = get_problem("vtol")
+    assert lookahead_networks(StageNetworks(vtol, NET)) is None
+    pi = SwitchingPolicy(vtol, StageNetworks(vtol, NET), StageNetworks(vtol, NET), 0.0)
+    with pytest.raises(ValueError, match="4 corners"):
+        policy_gap(vtol, pi, lambda x: torch.ones(len(x), dtype=torch.bool), 8, 5, 0, 100)

@@ -179,13 +179,18 @@ def test_a_saved_grid_solution_is_reused_only_for_the_same_problem_and_settings(
     solver.solve_from_config(other, cfg, cache=path, gamma=0.9)
     assert len(solves) == 2
 
+    solver.solve_from_config(p, cfg, cache=path, gamma=0.9)  # p's again, saved over other's
+    assert len(solves) == 3
+
     class Faster(type(p)):  # the same name and constants, other dynamics (an edited user class)
         def step(self, x, u, d):
             return super().step(x, 2 * u, d)
 
-    solver.solve_from_config(Faster(), cfg, cache=path, gamma=0.9)
+    assert solver._key(Faster(), {"gamma": 0.9}) == solver._key(p, {"gamma": 0.9})
+    solver.solve_from_config(Faster(), cfg, cache=path, gamma=0.9)  # only the fingerprint differs
+    assert len(solves) == 4
     solver.solve_from_config(Faster(), cfg, cache=path, gamma=0.9)  # now saved: loaded
-    assert len(solves) == 3
+    assert len(solves) == 4
     path.write_bytes(b"not a solution")  # unreadable: a warning, and solved again
     solver.solve_from_config(p, cfg, cache=path, gamma=0.95)
-    assert len(solves) == 4
+    assert len(solves) == 5

@@ -11,6 +11,8 @@ is ``gamma**t`` times the margin at the forced exit and can be arbitrarily close
 from __future__ import annotations
 
 import dataclasses
+import functools
+import hashlib
 import logging
 import time
 from pathlib import Path
@@ -212,7 +214,12 @@ def solve_from_config(problem, cfg, cache: str | Path | None = None, **overrides
         return solution
     solution = solve(problem, **settings)
     if cache is not None:
-        save_solution(cache, solution, settings)
+        try:
+            save_solution(cache, solution, settings)
+        except OSError as exc:  # a read-only or full disk loses the cache, not the solution
+            log.warning(
+                "cannot save the grid solution to %s (%s): it will be solved again next time", cache, exc
+            )
     return solution
 
 
@@ -236,16 +243,26 @@ def problem_fingerprint(problem) -> torch.Tensor:
         action(problem.control_low, problem.control_high),
         action(problem.disturbance_low, problem.disturbance_high),
     )
-    columns = (problem.step(x, u, d), problem.target_margin(x), problem.safety_margin(x))
+    columns = (problem.step(x, u, d), problem.target_margin(x), problem.safety_margin(x), problem.gbar(x))
     return torch.cat([c.reshape(64, -1) for c in columns], dim=1).double()
 
 
+@functools.cache
+def solver_source_hash() -> str:
+    """A hash of the solver's sources (this package and the reach rule it shares with the
+    learner): a solution saved by other solver code is solved again."""
+    digest = hashlib.sha256()
+    here = Path(__file__).parent
+    for path in [*sorted(here.glob("*.py")), here.parent / "reachability.py"]:
+        digest.update(path.read_bytes())
+    return digest.hexdigest()
+
+
 def _key(problem, settings: dict) -> dict:
-    """What a saved solution must match: the problem's constants and the solver's settings (not
-    ``progress``, which changes nothing in the result)."""
-    return plain_data(
-        {"problem": problem.describe(), "settings": {k: v for k, v in settings.items() if k != "progress"}}
-    )
+    """What a saved solution must match: the problem's constants, the solver's settings (not
+    ``progress``, which changes nothing in the result) and the solver's code."""
+    settings = {k: v for k, v in settings.items() if k != "progress"}
+    return plain_data({"problem": problem.describe(), "settings": settings, "solver": solver_source_hash()})
 
 
 def save_solution(path: str | Path, solution: TabularSolution, settings: dict) -> None:
@@ -274,13 +291,12 @@ def load_solution(path: str | Path, problem, settings: dict) -> TabularSolution 
         return None
     try:
         saved = torch.load(path, map_location="cpu", weights_only=True)
-        matches = (
-            saved["format"] == CACHE_FORMAT
-            and saved["key"] == _key(problem, settings)
-            and torch.allclose(
-                saved["fingerprint"], problem_fingerprint(problem), rtol=0, atol=1e-9, equal_nan=True
+        matches = saved["format"] == CACHE_FORMAT and saved["key"] == _key(problem, settings)
+        if matches:
+            fingerprint = problem_fingerprint(problem)
+            matches = saved["fingerprint"].shape == fingerprint.shape and torch.allclose(
+                saved["fingerprint"], fingerprint, rtol=0, atol=1e-9, equal_nan=True
             )
-        )
     except Exception as exc:  # a truncated or foreign file: solve again, and say so
         log.warning("cannot read the saved grid solution %s (%s): solving again", path, exc)
         return None

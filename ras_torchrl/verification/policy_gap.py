@@ -15,6 +15,7 @@ from collections.abc import Callable
 
 import torch
 
+from ..networks import StageNetworks
 from ..policy import SwitchingPolicy
 from ..rollout import ras_task_success, rollout
 
@@ -24,6 +25,13 @@ LOOKAHEAD_CORNERS = 4
 #: the lookahead's success beyond ``pi_RAS``'s, from at least ``MIN_STARTS`` misses, that is reported
 #: as the actor limiting the set (a warning); below it, the two differ by about their sampling noise
 GAP_WARNING, MIN_STARTS = 0.1, 100
+
+
+def lookahead_networks(v_nets: StageNetworks) -> StageNetworks | None:
+    """``v_nets`` whose policy also plays the control box's corners (:data:`LOOKAHEAD_CORNERS` at
+    most), or ``None`` where it cannot: a Q critic, or a control box with more corners."""
+    look = v_nets.with_corners(LOOKAHEAD_CORNERS)
+    return look if look.lookahead and len(look.control_corners) else None
 
 
 def policy_gap(
@@ -37,7 +45,8 @@ def policy_gap(
 ) -> dict:
     """The ``policy_gap_*`` figures of ``metrics.json``: the share of ``samples`` uniform states that
     are misses (``truth`` holds them, ``{V > 0}`` does not), how many of them (at most ``starts``)
-    were rolled out for ``steps`` steps, and the success of ``pi_RAS`` and of its lookahead there."""
+    were rolled out for ``steps`` steps, and the success of ``pi_RAS`` and of its lookahead there
+    (:func:`lookahead_networks` must not be ``None``)."""
     device = next(policy.parameters()).device
     x = problem.sample(samples, generator=torch.Generator().manual_seed(seed)).to(device)
     miss = truth(x) & ~(policy.v_nets.value()(x).squeeze(-1) > 0)
@@ -45,9 +54,10 @@ def policy_gap(
     out = {"policy_gap_misses": float(miss.float().mean()), "policy_gap_starts": len(x0)}
     if len(x0) == 0:
         return out
-    lookahead = SwitchingPolicy(
-        problem, policy.h_nets, policy.v_nets.with_corners(LOOKAHEAD_CORNERS), policy.hg_threshold
-    )
+    look = lookahead_networks(policy.v_nets)
+    if look is None:
+        raise ValueError("policy_gap needs a value critic and a control box of at most 4 corners")
+    lookahead = SwitchingPolicy(problem, policy.h_nets, look, policy.hg_threshold)
     disturbance = policy.v_nets.disturbance_policy
     for key, control in (("pi_ras", policy), ("lookahead", lookahead)):
         states = rollout(problem, x0, control, disturbance, steps)
