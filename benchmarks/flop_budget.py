@@ -3,8 +3,9 @@
     python benchmarks/flop_budget.py [--problems double_integrator harvester vtol] [--updates 300]
                                      [--repeats 3] [--stages H V RA]
 
-For each problem (its CPU-default sizes: ``conf/algo/ddpg.yaml`` + ``conf/tuned/ddpg_<problem>.yaml``)
-and stage, in one run on one machine:
+For each problem (its CPU-default sizes: ``conf/algo/ddpg.yaml`` + ``conf/tuned/ddpg_<problem>.yaml``;
+a user problem given as ``module:Class``, e.g. ``examples.dubins_wind:DubinsWind``, gets the
+``env=custom`` default, ``conf/algo/ddpg.yaml`` alone) and stage, in one run on one machine:
 
 - ``GFLOP/upd``: the floating-point operations of one gradient update (critic step, the actor step
   every ``actor_update_interval``-th update, averaged, the soft update), counted by
@@ -31,6 +32,7 @@ from omegaconf import OmegaConf
 from torch.utils.flop_counter import FlopCounterMode
 
 from envs import get_problem
+from envs.custom import load_problem_class
 from ras_torchrl.config import load_group
 from ras_torchrl.learner import stage_network
 from ras_torchrl.networks import StageNetworks
@@ -42,7 +44,7 @@ CONF = Path(__file__).resolve().parents[1] / "conf"
 def algo_config(problem: str, stage: str, updates: int):
     """The problem's default ``algo`` node, with ``updates`` updates of ``stage`` and no stop rule."""
     cfg = load_group(CONF / "algo" / "ddpg.yaml")
-    tuned = OmegaConf.load(CONF / "tuned" / f"ddpg_{problem}.yaml")
+    tuned = OmegaConf.load(CONF / "tuned" / f"ddpg_{'custom' if ':' in problem else problem}.yaml")
     if "algo" in tuned:
         cfg = OmegaConf.merge(cfg, tuned.algo)
     cfg.stages[stage].updates = updates
@@ -52,8 +54,13 @@ def algo_config(problem: str, stage: str, updates: int):
     return cfg
 
 
+def make_problem(problem: str):
+    """A built-in problem by name, or a user problem's class ``module:Class`` at its defaults."""
+    return load_problem_class(problem)() if ":" in problem else get_problem(problem)
+
+
 def make_trainer(problem: str, stage: str, updates: int, run_dir: str) -> StageTrainer:
-    p, cfg = get_problem(problem), algo_config(problem, stage, updates)
+    p, cfg = make_problem(problem), algo_config(problem, stage, updates)
     h_value = None
     if stage == "V":  # a fresh stage-H network labels H_g: the cost, not the values, matters here
         h_value = StageNetworks(p, stage_network(cfg, "H")).eval().value()
@@ -124,8 +131,9 @@ def main() -> None:
             batch, width = cfg.stages[stage].batch_size, stage_network(cfg, stage)["critic_hidden"][0]
             peak = matmul_rate(batch, width)
             loop, upd = m["flops"] * m["loop"] / peak, m["flops"] * m["update"] / peak
+            name = problem.rpartition(":")[2]
             print(
-                f"{problem:<18} {stage:<5} {f'{batch} x {width}':>13} {m['flops'] / 1e9:>9.3f} "
+                f"{name:<18} {stage:<5} {f'{batch} x {width}':>13} {m['flops'] / 1e9:>9.3f} "
                 f"{m['loop']:>10.1f} {m['update']:>12.1f} {peak / 1e9:>14.1f} {100 * loop:>6.0f}% "
                 f"{100 * upd:>7.0f}%",
                 flush=True,
