@@ -54,7 +54,8 @@ def test_the_actor_is_blamed_only_for_a_clear_gap_from_enough_starts():
     assert not actor_limits_the_set({**base, "policy_gap_lookahead": 0.45})
     assert "the value's, not the actor's" in "".join(policy_gap_lines({**base, "policy_gap_lookahead": 0.45}))
     assert not actor_limits_the_set({**base, "policy_gap_starts": 20, "policy_gap_lookahead": 0.9})
-    assert "Too few starts" in "".join(policy_gap_lines({**base, "policy_gap_starts": 20, "policy_gap_lookahead": 0.9}))
+    few = {**base, "policy_gap_starts": 20, "policy_gap_lookahead": 0.9}
+    assert "Too few starts" in "".join(policy_gap_lines(few))
 
 
 def test_no_lookahead_no_diagnostic():
