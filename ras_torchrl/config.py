@@ -77,11 +77,6 @@ class CriticLossConfig:
 
 
 @dataclass
-class ActorLossConfig:
-    tanh_bound: float | None = MISSING
-
-
-@dataclass
 class OptimConfig:
     critic_lr: float = MISSING
     actor_lr: float = MISSING
@@ -129,7 +124,6 @@ class DDPGConfig:
     reach_scale: float = MISSING
     network: NetworkConfig = MISSING
     critic_loss: CriticLossConfig = MISSING
-    actor_loss: ActorLossConfig = MISSING
     compile: bool = MISSING
     optim: OptimConfig = MISSING
     collector: CollectorConfig = MISSING
@@ -377,9 +371,6 @@ def validate_ddpg(algo: DictConfig) -> None:
         )
     if not algo.reach_scale > 0:
         raise ValueError(f"algo.reach_scale must be > 0, got {algo.reach_scale}")
-    bound = algo.actor_loss.tanh_bound
-    if bound is not None and not bound > 0:
-        raise ValueError(f"algo.actor_loss.tanh_bound must be > 0 or null, got {bound}")
     stop = algo.train.stop
     _at_least({"algo.train.stop.patience": stop.patience}, 1)
     _at_least({f"algo.train.stop.{k}": stop[k] for k in ("tolerance", "min_updates")}, 0)

@@ -64,7 +64,6 @@ def make_loss(
         stage_gamma(cfg, stage),
         loss_function=cfg.critic_loss.loss_function,
         corners=nets.config["corners"],
-        tanh_bound=cfg.actor_loss.tanh_bound,
     )
 
 

@@ -8,10 +8,7 @@ the next value comes from the target networks,
     critic="value":  W = V(x),        next = V'(f(x, pi_u'(x), pi_d'(x)))   through the known dynamics.
 
 Actor loss: ``-W(x, pi_u(x), pi_d(x))`` with the critic frozen and the disturbance's gradient
-reversed, so one backward pass makes ``pi_u`` ascend and ``pi_d`` descend the same critic. With
-``tanh_bound = b``, each actor also pays ``mean((|z| - b)_+^2)`` on its pre-tanh activations
-``z``: a bang-bang optimum drives ``z`` towards infinity, where ``tanh'`` vanishes and an action of
-the wrong sign can no longer change; inside ``[-b, b]`` it keeps ``tanh' >= 1 - tanh(b)^2``.
+reversed, so one backward pass makes ``pi_u`` ascend and ``pi_d`` descend the same critic.
 
 With ``network.asinh_scale = c > 0`` the critic has two heads: the set's value, learned as
 ``w = asinh(W / c)`` (``AsinhScale``; the regression is in ``w``, the targets on ``W``), and a
@@ -61,9 +58,6 @@ class MaxMinDDPGLoss(LossModule):
         critic_type: ``"q"`` or ``"value"``.
         gamma: discount factor in (0, 1).
         loss_function: ``"l2"``, ``"l1"`` or ``"smooth_l1"`` (TorchRL's ``distance_loss``).
-        corners: the boxes with at most this many corners add them as candidate actions.
-        tanh_bound: the actors' pre-tanh activations are kept inside ``[-b, b]`` by a squared
-            penalty beyond it; ``None``: no penalty.
 
     The batch's keys are those of TorchRL's PettingZoo layout by default; ``set_keys(...)`` plugs
     in another (e.g. ``observation=("agents", "observation")``). ``loss_value`` writes each state's
@@ -109,7 +103,6 @@ class MaxMinDDPGLoss(LossModule):
         gamma: float = 0.95,
         loss_function: str = "l2",
         corners: int = 0,
-        tanh_bound: float | None = None,
     ):
         super().__init__()  # the arguments were checked with the config (ras_torchrl.config)
         self.convert_to_functional(control_actor, "control_actor", create_target_params=True)
@@ -121,7 +114,6 @@ class MaxMinDDPGLoss(LossModule):
         #: the discount, a (non-persistent) buffer: it moves with the loss's device
         self.register_buffer("gamma", torch.tensor(float(gamma)), persistent=False)
         self.loss_function = loss_function
-        self.tanh_bound = tanh_bound
         #: candidate actions (critic="value"): the corners of each box with at most ``corners`` of
         #: them, besides the target actors' actions (buffers: they move with the loss's device)
         self.register_buffer(
@@ -164,15 +156,6 @@ class MaxMinDDPGLoss(LossModule):
             return module.module(x)
         with getattr(self, f"target_{which}_actor_params").to_module(module):
             return module.module(x)
-
-    def _act_bounded(self, x: torch.Tensor, which: str) -> tuple[torch.Tensor, torch.Tensor | float]:
-        """The online actor's action and its penalty ``mean((|z| - b)_+^2)`` on the pre-tanh
-        activations ``z`` beyond ``tanh_bound = b`` (0 without a bound)."""
-        actor = getattr(self, f"{which}_actor").module
-        if self.tanh_bound is None:
-            return actor(x), 0.0
-        z = actor.preactivation(x)
-        return actor.squash(z), (z.abs() - self.tanh_bound).clamp(min=0).square().mean()
 
     def _critic_heads(self, x, u, d, target: bool = False) -> torch.Tensor:
         """``Q(x, u, d)``, or ``V(f(x, u, d))`` (``V(x)`` where ``u`` is ``None``): every ensemble
@@ -259,15 +242,13 @@ class MaxMinDDPGLoss(LossModule):
         return loss.mean(), {"pred_value": pred.detach().mean(), "target_value": target.mean()}
 
     def loss_actor(self, td: TensorDictBase) -> torch.Tensor:
-        """``-W(x, pi_u(x), pi_d(x))``: ``pi_u`` ascends the frozen critic, ``pi_d`` descends it;
-        plus each actor's own ``tanh_bound`` penalty (both actors minimise theirs)."""
+        """``-W(x, pi_u(x), pi_d(x))``: ``pi_u`` ascends the frozen critic, ``pi_d`` descends it."""
         x = td.get(self.tensor_keys.observation).detach()
-        u, penalty_u = self._act_bounded(x, "control")
-        d, penalty_d = self._act_bounded(x, "disturbance")
+        u = self._act(x, "control")
+        d = reverse_gradient(self._act(x, "disturbance"))
         with hold_out_net(self.critic):  # the critic is a fixed landscape for the actors
             # the actors' head: the first (a two-head critic's plain value; the only one otherwise)
-            value = combine_members(self._critic_heads(x, u, reverse_gradient(d))[..., 0]).mean()
-        return penalty_u + penalty_d - value
+            return -combine_members(self._critic_heads(x, u, d)[..., 0]).mean()
 
     def forward(self, td: TensorDictBase) -> TensorDict:
         loss_value, info = self.loss_value(td)

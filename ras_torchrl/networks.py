@@ -117,15 +117,8 @@ class Actor(nn.Module):
         self.scale = BoxScale(low, high)
         self.net = mlp(self.features.out_features, low.numel(), hidden, activation)
 
-    def preactivation(self, x: torch.Tensor) -> torch.Tensor:
-        """``z``, the action before its squashing: ``a = mid + half_width * tanh(z)``."""
-        return self.net(self.features(x))
-
-    def squash(self, z: torch.Tensor) -> torch.Tensor:
-        return self.scale.from_unit(torch.tanh(z))
-
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.squash(self.preactivation(x))
+        return self.scale.from_unit(torch.tanh(self.net(self.features(x))))
 
 
 def constant_output(net: nn.Sequential, *values: float) -> nn.Sequential:

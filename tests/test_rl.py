@@ -235,35 +235,6 @@ def test_actor_loss_makes_control_ascend_and_disturbance_descend(critic):
         assert torch.equal(q0, q1) and q1.grad is None  # actor losses never touch the critic
 
 
-def test_tanh_bound_holds_the_actors_preactivations_and_adds_exactly_its_penalty():
-    torch.manual_seed(0)
-    p = get_problem("harvester")
-    x = p.sample(512, generator=torch.Generator().manual_seed(2))
-    td = batch(p, x)
-    excess = {}
-    for bound in (None, 2.0):
-        nets = StageNetworks(p, {"critic": "value", **NET})
-        nn.init.normal_(nets.critic.module.net[-1].weight)  # a sloped landscape: saturating pays
-        loss = MaxMinDDPGLoss(
-            nets.control, nets.disturbance, nets.critic, TargetRule("H"), p, "value", 0.95, tanh_bound=bound
-        )
-        free = MaxMinDDPGLoss(nets.control, nets.disturbance, nets.critic, TargetRule("H"), p, "value", 0.95)
-        actors = (nets.control.module, nets.disturbance.module)
-        opt = torch.optim.Adam([*nets.control.parameters(), *nets.disturbance.parameters()], lr=1e-2)
-        for _ in range(200):
-            la = loss.loss_actor(td)
-            opt.zero_grad()
-            la.backward()
-            opt.step()
-        with torch.no_grad():
-            zs = [a.preactivation(x) for a in actors]
-            penalty = sum((z.abs() - bound).clamp(min=0).square().mean() for z in zs) if bound else 0.0
-            torch.testing.assert_close(loss.loss_actor(td), free.loss_actor(td) + penalty)
-            excess[bound] = max((z.abs() - 2.0).clamp(min=0).mean().item() for z in zs)
-    assert excess[None] > 1.0  # unbounded, the actors saturate deep into tanh's flat tails
-    assert excess[2.0] < 0.05  # bounded, they stay where tanh' >= 1 - tanh(2)^2 = 0.07
-
-
 def test_reverse_gradient():
     x = torch.tensor([1.0, -2.0], requires_grad=True)
     y = reverse_gradient(x)

@@ -37,11 +37,6 @@ network:
   corners: 0
 critic_loss:
   loss_function: l2          # l2 | l1 | smooth_l1 (TorchRL's distance_loss)
-actor_loss:
-  # b > 0: each actor pays mean((|z| - b)_+^2) on its pre-tanh activations z, so an action stays
-  # within tanh(b) of its box's edge and keeps the gradient 1 - tanh(b)^2 that lets a saturated
-  # action change sign (a bang-bang optimum otherwise drives z to where tanh' vanishes). null: off
-  tanh_bound: null
 # torch.compile the loss computations of every update (the backward passes and optimiser steps stay
 # eager); off by default (benchmarks/training_throughput.py --compile times both)
 compile: false
