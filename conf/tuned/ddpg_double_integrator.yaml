@@ -5,8 +5,10 @@
 # and a plain value for the actors.
 # Measurements: docs/results/double_integrator.md; the asinh critic: docs/ablations.md.
 algo:
-  # measured with a fixed budget of updates, before the stop rule (algo.train.stop) was on
+  # measured with a fixed budget of updates, before the stop rule (algo.train.stop) was on, and
+  # with the slower actors of that time
   train: {stop: {patience: null}}
+  optim: {actor_lr: 3.0e-4, actor_update_interval: 2}
   reach_margin_form: false
   network:
     actor_hidden: [64, 64]

@@ -4,8 +4,10 @@
 # slower machines.
 # Measurements: docs/results/vtol.md.
 algo:
-  # measured with a fixed budget of updates, before the stop rule (algo.train.stop) was on
+  # measured with a fixed budget of updates, before the stop rule (algo.train.stop) was on, and
+  # with the slower actors of that time
   train: {stop: {patience: null}}
+  optim: {actor_lr: 3.0e-4, actor_update_interval: 2}
   reach_margin_form: false
   stages:
     H: {updates: 10000, tau: 0.01}
