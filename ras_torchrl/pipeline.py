@@ -40,7 +40,7 @@ from .verification.certify import certify, summarize
 from .verification.claims import evaluate_claims
 from .verification.falsifier import GradientSettings
 from .verification.grid_reference import grid_sets, learned_values_on_grid
-from .verification.policy_gap import actor_limits_the_set, lookahead_networks, policy_gap
+from .verification.policy_gap import CORNERS_OVERRIDES, actor_limits_the_set, lookahead_networks, policy_gap
 from .verification.set_quality import SetEvaluator
 
 log = logging.getLogger(__name__)
@@ -304,11 +304,11 @@ class Pipeline:
             log.warning(
                 "from %d starts of the grid's RAS set that {V > 0} misses, pi_RAS succeeds from %.2f and "
                 "the same pi_RAS looking one step ahead over the box corners from %.2f: the actor limits the "
-                "set; training stages V and RA with algo.stages.V.network.corners=4 "
-                "algo.stages.RA.network.corners=4 may lift it (docs/ablations.md)",
+                "set; training stages V and RA with %s may lift it (docs/ablations.md)",
                 gap["policy_gap_starts"],
                 gap["policy_gap_pi_ras"],
                 gap["policy_gap_lookahead"],
+                CORNERS_OVERRIDES,
             )
 
     def switching_policy(self, step: str) -> tuple[SwitchingPolicy, dict]:

@@ -30,7 +30,7 @@ from .checkpoint import run_dir_of  # noqa: E402
 from .figures import draw_regions  # noqa: E402
 from .rollout import first_step  # noqa: E402
 from .stages import STAGES  # noqa: E402
-from .verification.policy_gap import MIN_STARTS, actor_limits_the_set  # noqa: E402
+from .verification.policy_gap import CORNERS_OVERRIDES, MIN_STARTS, actor_limits_the_set  # noqa: E402
 
 #: columns of the adversary table: (header, metric key before the adversary suffix)
 COLUMNS = (
@@ -255,7 +255,7 @@ def policy_gap_lines(metrics: dict) -> list[str]:
     elif actor_limits_the_set(metrics):
         line += (
             " **The actor limits the set**: stages V and RA trained with the corners as candidates "
-            "(`algo.stages.V.network.corners=4 algo.stages.RA.network.corners=4`) may lift it."
+            f"(`{CORNERS_OVERRIDES}`) may lift it."
         )
     else:
         line += " The lookahead adds little: what the set misses is the value's, not the actor's."

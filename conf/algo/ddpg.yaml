@@ -40,9 +40,9 @@ critic_loss:
 # torch.compile the loss computations of every update (the backward passes and optimiser steps stay
 # eager); off by default (benchmarks/training_throughput.py --compile times both)
 compile: false
-# the actors track a critic whose targets move at tau 0.05 (stages V, RA): at a slower rate an
-# actor plays an action its own critic values below a box corner's, and the set stops where the
-# actor's reaches end (docs/ablations.md, "The actors' learning rate")
+# the actors' rate and how often they step: they must keep up with a critic whose targets move at
+# tau 0.05, or the set stops where the actor's reaches end (docs/ablations.md, "The actors'
+# learning rate")
 optim:
   critic_lr: 1.0e-3
   actor_lr: 1.0e-3

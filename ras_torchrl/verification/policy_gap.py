@@ -25,6 +25,10 @@ LOOKAHEAD_CORNERS = 4
 #: the lookahead's success beyond ``pi_RAS``'s, from at least ``MIN_STARTS`` misses, that is reported
 #: as the actor limiting the set (a warning); below it, the two differ by about their sampling noise
 GAP_WARNING, MIN_STARTS = 0.1, 100
+#: the overrides that train stages V and RA with the corners as candidates (the warning's advice)
+CORNERS_OVERRIDES = (
+    f"algo.stages.V.network.corners={LOOKAHEAD_CORNERS} algo.stages.RA.network.corners={LOOKAHEAD_CORNERS}"
+)
 
 
 def lookahead_networks(v_nets: StageNetworks) -> StageNetworks | None:
