@@ -11,7 +11,8 @@ gradient falsifier there. Steps without a share (the export) take what they take
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 
 
 class TimeBudget:
@@ -35,6 +36,7 @@ class TimeBudget:
         self.shares = {step: float(shares[step]) for step in plan if step in shares}
         self.start = clock()
         self.allotted: dict[str, float] = {}
+        self.spent: dict[str, float] = {}
 
     def used(self) -> float:
         """Seconds since the budget started."""
@@ -50,11 +52,24 @@ class TimeBudget:
         self.allotted[step] = seconds
         return seconds
 
+    @contextmanager
+    def step(self, step: str) -> Iterator[float | None]:
+        """Run ``step`` under its allotment (:meth:`allot`, yielded) and record the seconds it
+        took, share or not (``spent``)."""
+        start = self.clock()
+        try:
+            yield self.allot(step)
+        finally:
+            self.spent[step] = self.clock() - start
+
     def metrics(self) -> dict:
-        """What ``metrics.json`` records: the budget and each step's allotment, in seconds."""
+        """What ``metrics.json`` records: the budget, each step's allotment
+        (``budget_seconds_<step>``) and the seconds each finished step took
+        (``budget_spent_<step>``, the export's included)."""
         if self.minutes is None:
             return {}
         return {
             "budget_minutes": self.minutes,
             **{f"budget_seconds_{step}": s for step, s in self.allotted.items()},
+            **{f"budget_spent_{step}": s for step, s in self.spent.items()},
         }

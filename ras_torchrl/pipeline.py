@@ -444,18 +444,18 @@ class Pipeline:
             if budget.minutes is not None:
                 self.reference()  # the grid reference counts against the budget, before any allotment
             for stage in plan(self.cfg):
-                seconds = budget.allot(stage)
-                if seconds is not None:
-                    self.save_metrics(budget.metrics())
-                if stage == "eval":
-                    self.evaluate(seconds)
-                elif stage == "export":
-                    self.export()
-                elif stage == "certify":
-                    self.certify()
-                else:
-                    self.train_stage(stage, logger, seconds)
+                with budget.step(stage) as seconds:
+                    if seconds is not None:
+                        self.save_metrics(budget.metrics())
+                    if stage == "eval":
+                        self.evaluate(seconds)
+                    elif stage == "export":
+                        self.export()
+                    elif stage == "certify":
+                        self.certify()
+                    else:
+                        self.train_stage(stage, logger, seconds)
             if budget.minutes is not None:
-                self.save_metrics({"budget_seconds_used": budget.used()})
+                self.save_metrics({**budget.metrics(), "budget_seconds_used": budget.used()})
             logger.log_results(self.run_dir, self.problem, self.metrics)
         return self.metrics

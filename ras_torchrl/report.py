@@ -192,8 +192,15 @@ def stage_stop_lines(metrics: dict) -> list[str]:
             )
     if "budget_minutes" in metrics:
         skipped = metrics.get("eval_skipped_adversaries")
+        spent = [
+            f"{step} {metrics[f'budget_spent_{step}']:.0f} s"
+            + (f" of {metrics[f'budget_seconds_{step}']:.0f}" if f"budget_seconds_{step}" in metrics else "")
+            for step in ("H", "V", "RA")  # the report is written by the evaluation, before its end
+            if f"budget_spent_{step}" in metrics
+        ]
         lines.append(
             f"- `budget.minutes={metrics['budget_minutes']:g}`"
+            + (f" (seconds spent: {', '.join(spent)})" if spent else "")
             + (f"; the evaluation had no time left for {', '.join(skipped)}." if skipped else ".")
         )
     return [*lines, ""] if lines else []
