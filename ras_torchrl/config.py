@@ -61,6 +61,7 @@ class StageConfig:
     tau: float = MISSING
     episode_steps: int = MISSING
     target_fraction: float = MISSING
+    uniform_fraction: float = 0.0
     network: StageNetworkConfig = field(default_factory=StageNetworkConfig)
 
 
@@ -388,6 +389,15 @@ def validate_ddpg(algo: DictConfig) -> None:
         _at_least({f"algo.stages.{name}.{k}": s[k] for k in ("updates", "episode_steps")}, 1)
         if not 0 <= s.target_fraction <= 1:
             raise ValueError(f"algo.stages.{name}.target_fraction must be in [0, 1], got {s.target_fraction}")
+        if not 0 <= s.uniform_fraction < 1:
+            raise ValueError(
+                f"algo.stages.{name}.uniform_fraction must be in [0, 1), got {s.uniform_fraction}"
+            )
+        if s.uniform_fraction and algo.critic != "value":
+            raise ValueError(
+                f"algo.stages.{name}.uniform_fraction needs algo.critic=value (a Q critic learns from "
+                f"stored transitions only), got algo.critic={algo.critic}"
+            )
         if s.gamma is not None and not 0.0 < s.gamma < 1.0:
             raise ValueError(f"algo.stages.{name}.gamma must be in (0, 1) or null, got {s.gamma}")
         if not 0.0 < s.tau <= 1.0:

@@ -172,6 +172,27 @@ def make_replay_buffer(size: int, batch_size: int, device) -> TensorDictReplayBu
     return TensorDictReplayBuffer(storage=storage, batch_size=int(batch_size))
 
 
+def uniform_states(problem: Problem, n: int, h_value: torch.nn.Module | None, device) -> TensorDictBase:
+    """``n`` states drawn uniformly over the sampling box (the global torch RNG, so they resume
+    with the stage), with the keys a value critic's loss reads: the state and its margins, and with
+    the frozen stage-H value ``h_value`` (stage V) its ``H(x)``. A value critic's targets go through
+    the known dynamics, so these need no stored transition: they cover the box where the policies'
+    episodes rarely go."""
+    x = problem.sample(n, device=device)
+    frames = TensorDict(
+        {
+            TRANSITION_KEYS[0]: x,
+            TRANSITION_KEYS[3]: problem.target_margin(x),
+            TRANSITION_KEYS[4]: problem.safety_margin(x),
+        },
+        batch_size=[n],
+    )
+    if h_value is not None:
+        with torch.no_grad():
+            frames.set(H_VALUE, h_value(x).squeeze(-1))
+    return frames.unsqueeze(1)  # the agent dimension of TorchRL's PettingZoo layout
+
+
 def transitions(data: TensorDictBase, h_value: torch.nn.Module | None = None) -> TensorDictBase:
     """Flatten a collector batch ``[num_envs, T]`` into transitions holding ``TRANSITION_KEYS``;
     with the frozen stage-H value ``h_value`` (stage V), also each state's ``H(x)`` at ``H_VALUE``."""

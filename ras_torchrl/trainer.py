@@ -21,12 +21,20 @@ from pathlib import Path
 
 import torch
 from omegaconf import DictConfig
+from tensordict import TensorDictBase
 
 from envs import Problem
 
 from .callbacks import Evaluator, out_of_patience, stage_callbacks
 from .checkpoint import StageCheckpoint, load_buffer, load_checkpoint, save_buffer, stage_checkpoint_path
-from .data import make_collector, make_env, make_exploration_policy, make_replay_buffer, transitions
+from .data import (
+    make_collector,
+    make_env,
+    make_exploration_policy,
+    make_replay_buffer,
+    transitions,
+    uniform_states,
+)
 from .learner import Learner, make_loss, make_networks, make_optimizers, stage_gamma, stage_network
 from .networks import StageNetworks
 from .targets import TargetRule
@@ -105,7 +113,10 @@ class StageTrainer:
             seed,
         )
         self.policy = make_exploration_policy(self.env, self.nets.control, self.nets.disturbance, col.sigma)
-        self.buffer = make_replay_buffer(cfg.replay_buffer.size, self.stage_cfg.batch_size, self.device)
+        batch_size = int(self.stage_cfg.batch_size)
+        #: states of each batch drawn fresh over the box (``uniform_fraction``), the rest replayed
+        self.uniform = int(round(self.stage_cfg.get("uniform_fraction", 0.0) * batch_size))
+        self.buffer = make_replay_buffer(cfg.replay_buffer.size, batch_size - self.uniform, self.device)
         self.callbacks = stage_callbacks(cfg.train, evaluator, logger, progress, time_limit)
         self.updates, self.frames, self.train_seconds = 0, 0, 0.0
         self.best_score, self.done = -float("inf"), False
@@ -163,7 +174,7 @@ class StageTrainer:
                     # no updates until the buffer holds the warm-up's transitions
                     self.batch_updates = 0 if len(self.buffer) >= warmup else per_batch
                     continue
-                losses = self.learner.update(self.buffer.sample().to(self.device), self.updates)
+                losses = self.learner.update(self.batch(), self.updates)
                 self.updates += 1
                 self.batch_updates += 1
                 self.train_seconds = seconds_before + time.perf_counter() - start
@@ -186,6 +197,16 @@ class StageTrainer:
         return out_of_patience(
             self.cfg.train.stop, self.cfg.train.eval_interval, self.updates, self.improved_at
         )
+
+    def batch(self) -> TensorDictBase:
+        """One update's batch: ``batch_size`` transitions from the replay buffer, or with
+        ``uniform_fraction`` that share of fresh uniform states (:func:`uniform_states`) and the rest
+        replayed (the keys the value critic's loss reads)."""
+        batch = self.buffer.sample().to(self.device)
+        if not self.uniform:
+            return batch
+        fresh = uniform_states(self.problem, self.uniform, self.loss.rule.h_value, self.device)
+        return torch.cat([batch.select(*fresh.keys(True, True)), fresh])
 
     def rate(self) -> float:
         """Updates per second in this session (since :meth:`train` started or resumed)."""

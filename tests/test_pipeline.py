@@ -395,6 +395,8 @@ def compose(overrides):
         ("device=gpu", "device must be cpu, cuda or cuda:<index>, got 'gpu'"),
         ("algo.stages.H.updates=-5", "algo.stages.H.updates must be >= 1, got -5"),
         ("algo.stages.V.target_fraction=2", "algo.stages.V.target_fraction must be in [0, 1], got 2"),
+        ("algo.stages.V.uniform_fraction=1", "algo.stages.V.uniform_fraction must be in [0, 1), got 1"),
+        ("algo.critic=q algo.stages.RA.uniform_fraction=0.5", "uniform_fraction needs algo.critic=value"),
         ("algo.gamma=1.5", "gamma must be in (0, 1)"),
         ("algo.stages.V.gamma=1.0", "algo.stages.V.gamma must be in (0, 1)"),
         ("algo.stages.H.tau=0", "algo.stages.H.tau must be in (0, 1]"),

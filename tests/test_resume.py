@@ -12,11 +12,11 @@ from ras_torchrl.trainer import StageTrainer
 CONF = Path(__file__).resolve().parents[1] / "conf"
 
 
-def algo(updates: int, exact: bool):
+def algo(updates: int, exact: bool, uniform: float = 0.0):
     cfg = load_group(CONF / "algo" / "ddpg.yaml")
     cfg.network.actor_hidden, cfg.network.critic_hidden = [16], [32]
     cfg.collector.update(num_envs=8, frames_per_batch=64, updates_per_batch=4, init_random_frames=128)
-    cfg.stages.H.update(updates=updates, batch_size=32, episode_steps=6)
+    cfg.stages.H.update(updates=updates, batch_size=32, episode_steps=6, uniform_fraction=uniform)
     cfg.train.update(eval_interval=10**6, checkpoint_interval=6, exact_resume=exact)
     return cfg
 
@@ -25,10 +25,12 @@ class Interrupt(Exception):
     pass
 
 
-def interrupted_then_resumed(run_dir: Path, exact: bool, stop_at: int = 14, total: int = 24) -> StageTrainer:
+def interrupted_then_resumed(
+    run_dir: Path, exact: bool, stop_at: int = 14, total: int = 24, uniform: float = 0.0
+) -> StageTrainer:
     """Train to ``total`` updates, killed after ``stop_at`` (last checkpoint at 12, mid-batch)."""
     p = get_problem("double_integrator")
-    first = StageTrainer(p, "H", algo(total, exact), run_dir, seed=3)
+    first = StageTrainer(p, "H", algo(total, exact, uniform), run_dir, seed=3)
     update = first.learner.update
 
     def dying_update(batch, index):
@@ -39,24 +41,27 @@ def interrupted_then_resumed(run_dir: Path, exact: bool, stop_at: int = 14, tota
     first.learner.update = dying_update
     with pytest.raises(Interrupt):
         first.train()
-    again = StageTrainer(p, "H", algo(total, exact), run_dir, seed=3, resume=True)
+    again = StageTrainer(p, "H", algo(total, exact, uniform), run_dir, seed=3, resume=True)
     assert again.updates == 12
     again.train()
     return again
 
 
-@pytest.mark.parametrize("exact", [True, False])
-def test_exact_resume_is_the_same_run(tmp_path, exact):
+@pytest.mark.parametrize("exact, uniform", [(True, 0.0), (False, 0.0), (True, 0.25)])
+def test_exact_resume_is_the_same_run(tmp_path, exact, uniform):
+    """With ``uniform_fraction`` too: the fresh states come from the RNG the checkpoint keeps."""
     torch.manual_seed(0)
     p = get_problem("double_integrator")
-    straight = StageTrainer(p, "H", algo(24, exact), tmp_path / "a", seed=3)
+    straight = StageTrainer(p, "H", algo(24, exact, uniform), tmp_path / "a", seed=3)
     straight.train()
-    resumed = interrupted_then_resumed(tmp_path / "b", exact)
+    resumed = interrupted_then_resumed(tmp_path / "b", exact, uniform=uniform)
     assert resumed.updates == straight.updates == 24
     same = [
         torch.equal(a, b)
         for a, b in zip(straight.nets.state_dict().values(), resumed.nets.state_dict().values())
     ]
+    replayed = round(32 * (1 - uniform))  # batch_size 32: the rest of each batch is fresh
+    assert straight.buffer.sample().shape[0] == replayed and straight.batch().shape[0] == 32
     if exact:
         assert all(same) and resumed.frames == straight.frames
         assert (tmp_path / "b" / "checkpoints" / "H_buffer" / "stamp.json").is_file()

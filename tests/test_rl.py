@@ -15,7 +15,7 @@ from ras_torchrl.checkpoint import (
     save_checkpoint,
     stage_checkpoint_path,
 )
-from ras_torchrl.data import H_VALUE, transitions
+from ras_torchrl.data import H_VALUE, transitions, uniform_states
 from ras_torchrl.loss import MaxMinDDPGLoss, reverse_gradient
 from ras_torchrl.networks import CHUNK, StageNetworks, box_corners
 from ras_torchrl.policy import SwitchingPolicy
@@ -179,6 +179,34 @@ def test_stage_v_labels_h_in_the_buffer_and_its_targets_use_the_label():
     torch.testing.assert_close(labelled, unlabelled)
     _, reach = loss.rule(*margins(frames))
     assert (reach > 0).any() and (reach < 0).any()  # both sides of the kernel are in the batch
+
+
+def test_uniform_states_are_value_loss_batches_over_the_box():
+    """``uniform_fraction``'s fresh states: the layout, margins and stage-H label of stored
+    transitions, spread over the sampling box, and a stage's batch of both kinds."""
+    torch.manual_seed(0)
+    p = get_problem("double_integrator")
+    h = Const(lambda x: 0.6 - x[..., 0].abs())
+    fresh = uniform_states(p, 512, h, "cpu")
+    x = p.sample(64, generator=torch.Generator().manual_seed(4))
+    stored = transitions(batch(p, x).reshape(8, 8), h)
+    assert fresh.shape == (512, 1)
+    for key in fresh.keys(True, True):
+        assert fresh.get(key).shape[1:] == stored.get(key).shape[1:]
+    states, g, l = margins(fresh)
+    torch.testing.assert_close(g, p.target_margin(states))
+    torch.testing.assert_close(l, p.safety_margin(states))
+    torch.testing.assert_close(fresh.get(H_VALUE), 0.6 - states[..., 0].abs())
+    low, high = p.sample_low, p.sample_high
+    assert ((states >= low) & (states <= high)).all()
+    assert (states.amin(0) < low + 0.1 * (high - low)).all() and (
+        states.amax(0) > high - 0.1 * (high - low)
+    ).all()
+    nets = StageNetworks(p, {"critic": "value", **NET})
+    loss = MaxMinDDPGLoss(nets.control, nets.disturbance, nets.critic, TargetRule("V", h), p, "value")
+    both = torch.cat([stored.select(*fresh.keys(True, True)), fresh])
+    value, _ = loss.loss_value(both)
+    assert torch.isfinite(value)
 
 
 @pytest.mark.parametrize("critic", ["q", "value"])

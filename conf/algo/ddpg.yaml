@@ -58,7 +58,9 @@ replay_buffer:
   size: 500000               # transitions held (uniform replay, TorchRL's TensorDictReplayBuffer)
 # per stage: the cap on its gradient updates (train.stop ends it earlier once it has converged),
 # the discount (null: algo.gamma), batch size, soft-update rate of the target networks, episode
-# length, the fraction of resets drawn inside the target set T, and this stage's network (null:
+# length, the fraction of resets drawn inside the target set T, the share of each batch drawn
+# fresh and uniform over the sampling box instead of replayed (critic=value only: its targets go
+# through the known f, so any state will do), and this stage's network (null:
 # algo.network's key; e.g. stages.V.network.asinh_scale=0.01 for stage V's critic only).
 # The sets {H >= 0}, {V > 0} do not depend on the discount, but a reach after t steps is worth
 # gamma^t g(x_t) in V and RA, which must stay above the critic's noise: 0.98 keeps a 100-step reach
@@ -75,6 +77,7 @@ stages:
     # V needs its policy's states: 50.
     episode_steps: 5
     target_fraction: 0.5
+    uniform_fraction: 0.0
     network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null, corners: null}
   V:
     updates: 20000
@@ -83,6 +86,7 @@ stages:
     tau: 0.05
     episode_steps: 50
     target_fraction: 0.1
+    uniform_fraction: 0.0
     network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null, corners: null}
   RA:
     updates: 20000
@@ -91,6 +95,7 @@ stages:
     tau: 0.05
     episode_steps: 50
     target_fraction: 0.1
+    uniform_fraction: 0.0
     network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null, corners: null}
 train:
   log_interval: 100
