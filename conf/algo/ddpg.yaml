@@ -60,7 +60,8 @@ replay_buffer:
 # the discount (null: algo.gamma), batch size, soft-update rate of the target networks, episode
 # length, the fraction of resets drawn inside the target set T, the share of each batch drawn
 # fresh and uniform over the sampling box instead of replayed (critic=value only: its targets go
-# through the known f, so any state will do), and this stage's network (null:
+# through the known f, so any state will do; docs/ablations.md, "Fresh uniform states", says where
+# it helped and where it did not), and this stage's network (null:
 # algo.network's key; e.g. stages.V.network.asinh_scale=0.01 for stage V's critic only).
 # The sets {H >= 0}, {V > 0} do not depend on the discount, but a reach after t steps is worth
 # gamma^t g(x_t) in V and RA, which must stay above the critic's noise: 0.98 keeps a 100-step reach
