@@ -69,7 +69,7 @@ def make_trainer(problem: str, stage: str, updates: int, run_dir: str) -> StageT
 
 def flops_per_update(trainer: StageTrainer, n: int = 4) -> float:
     """The FLOPs of ``n`` consecutive updates (actor steps included as often as in training) / n."""
-    batch = trainer.buffer.sample().to(trainer.device)
+    batch = trainer.batch()
     with FlopCounterMode(display=False) as counter:
         for i in range(n):
             trainer.learner.update(batch, i)
@@ -77,8 +77,8 @@ def flops_per_update(trainer: StageTrainer, n: int = 4) -> float:
 
 
 def update_rate(trainer: StageTrainer, n: int) -> float:
-    """Updates per second of :meth:`Learner.update` alone, a fresh batch from the buffer each."""
-    batches = [trainer.buffer.sample().to(trainer.device) for _ in range(n)]
+    """Updates per second of :meth:`Learner.update` alone, a fresh batch (:meth:`StageTrainer.batch`) each."""
+    batches = [trainer.batch() for _ in range(n)]
     start = time.perf_counter()
     for i, batch in enumerate(batches):
         trainer.learner.update(batch, i)

@@ -389,9 +389,11 @@ def validate_ddpg(algo: DictConfig) -> None:
         _at_least({f"algo.stages.{name}.{k}": s[k] for k in ("updates", "episode_steps")}, 1)
         if not 0 <= s.target_fraction <= 1:
             raise ValueError(f"algo.stages.{name}.target_fraction must be in [0, 1], got {s.target_fraction}")
-        if not 0 <= s.uniform_fraction < 1:
+        fresh = round(s.uniform_fraction * s.batch_size)
+        if not 0 <= s.uniform_fraction < 1 or (s.uniform_fraction and not 0 < fresh < s.batch_size):
             raise ValueError(
-                f"algo.stages.{name}.uniform_fraction must be in [0, 1), got {s.uniform_fraction}"
+                f"algo.stages.{name}.uniform_fraction must be 0 or in (0, 1) with at least one fresh and "
+                f"one replayed state in batches of {s.batch_size}, got {s.uniform_fraction}"
             )
         if s.uniform_fraction and algo.critic != "value":
             raise ValueError(

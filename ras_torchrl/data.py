@@ -173,11 +173,11 @@ def make_replay_buffer(size: int, batch_size: int, device) -> TensorDictReplayBu
 
 
 def uniform_states(problem: Problem, n: int, h_value: torch.nn.Module | None, device) -> TensorDictBase:
-    """``n`` states drawn uniformly over the sampling box (the global torch RNG, so they resume
-    with the stage), with the keys a value critic's loss reads: the state and its margins, and with
-    the frozen stage-H value ``h_value`` (stage V) its ``H(x)``. A value critic's targets go through
-    the known dynamics, so these need no stored transition: they cover the box where the policies'
-    episodes rarely go."""
+    """``n`` states drawn uniformly over the sampling box, with the keys a value critic's loss
+    reads: the state and its margins, and with the frozen stage-H value ``h_value`` (stage V) its
+    ``H(x)``. A value critic's targets go through the known dynamics, so these need no stored
+    transition: they cover the box where the policies' episodes rarely go. They come from the
+    global torch RNG, so on a CPU they resume with the stage, like the exploration noise."""
     x = problem.sample(n, device=device)
     frames = TensorDict(
         {

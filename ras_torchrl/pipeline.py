@@ -442,6 +442,8 @@ class Pipeline:
         ) as logger:
             budget = TimeBudget(self.cfg.budget.minutes, self.cfg.budget.shares, plan(self.cfg))
             if budget.minutes is not None:
+                # a new budget: an earlier run's allotments and seconds in this directory are not its own
+                self.metrics = {k: v for k, v in self.metrics.items() if not k.startswith("budget_")}
                 self.reference()  # the grid reference counts against the budget, before any allotment
             for stage in plan(self.cfg):
                 with budget.step(stage) as seconds:

@@ -57,9 +57,9 @@ def test_a_stage_stops_at_its_time_limit_evaluated_and_stays_done(tmp_path, capl
 
 def test_stage_all_within_its_budget(tmp_path):
     """``stage=all`` with a budget far below its updates: every stage stops at its share, the
-    evaluation skips what it has no time for, and the whole run stays near the budget."""
+    evaluation skips what it has no time for, and the whole run but the export (which has no
+    share) stays near the budget."""
     minutes = 0.75
-    start = time.perf_counter()
     run(
         [
             "stage=all",
@@ -76,17 +76,15 @@ def test_stage_all_within_its_budget(tmp_path):
             f"hydra.run.dir={tmp_path}",
         ]
     )
-    wall = time.perf_counter() - start
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert m["budget_minutes"] == minutes
     for stage in ("H", "V", "RA"):
         assert m[f"stop_{stage}"] == "time" and m[f"updates_{stage}"] < 1_000_000
         assert m[f"train_seconds_{stage}"] <= m[f"budget_seconds_{stage}"] + 15
-    # the steps with a share keep to the budget; the export (no share) takes what it takes, and the
-    # interpreter's start and the imports come on top of the wall clock: bounds that hold under load
-    shared = sum(m[f"budget_spent_{step}"] for step in ("H", "V", "RA", "eval"))
-    assert shared < minutes * 60 + 30  # one update's evaluation and one falsifier step may overrun
-    assert shared + m["budget_spent_export"] <= m["budget_seconds_used"] < wall  # + the grid reference
+    # the export has no share and takes what it takes (23 s under load); the grid reference, solved
+    # before any allotment, and the steps with a share keep to the budget, but for one update's
+    # evaluation and one falsifier step
+    assert m["budget_seconds_used"] - m["budget_spent_export"] < minutes * 60 + 30
     assert "ras_success_rate" in m  # the learned adversary always runs
     report = (tmp_path / "report.md").read_text()
     assert "budget.minutes" in report

@@ -60,7 +60,7 @@ def test_exact_resume_is_the_same_run(tmp_path, exact, uniform):
         torch.equal(a, b)
         for a, b in zip(straight.nets.state_dict().values(), resumed.nets.state_dict().values())
     ]
-    replayed = round(32 * (1 - uniform))  # batch_size 32: the rest of each batch is fresh
+    replayed = 32 - round(32 * uniform)  # batch_size 32: the rest of each batch is fresh
     assert straight.buffer.sample().shape[0] == replayed and straight.batch().shape[0] == 32
     if exact:
         assert all(same) and resumed.frames == straight.frames
