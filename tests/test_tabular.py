@@ -168,6 +168,7 @@ def test_a_saved_grid_solution_is_reused_only_for_the_same_problem_and_settings(
     real_solve = solver.solve
     monkeypatch.setattr(solver, "solve", lambda *a, **k: solves.append(k) or real_solve(*a, **k))
     again = solver.solve_from_config(p, cfg, cache=path, gamma=0.95, progress=True)
+    solver.solve_from_config(p, cfg, cache=path, gamma=0.95, device=torch.device("cpu"))  # as the pipeline
     assert solves == []
     for key in ("H_margin", "H", "H_g", "V", "V_RA"):
         assert torch.equal(getattr(again, key), getattr(first, key))

@@ -260,8 +260,11 @@ def solver_source_hash() -> str:
 
 def _key(problem, settings: dict) -> dict:
     """What a saved solution must match: the problem's constants, the solver's settings (not
-    ``progress``, which changes nothing in the result) and the solver's code."""
+    ``progress``, which changes nothing in the result; ``device`` as torch names it, so ``"cpu"``
+    and ``torch.device("cpu")`` match) and the solver's code."""
     settings = {k: v for k, v in settings.items() if k != "progress"}
+    if settings.get("device") is not None:
+        settings["device"] = str(torch.device(settings["device"]))
     return plain_data({"problem": problem.describe(), "settings": settings, "solver": solver_source_hash()})
 
 
