@@ -89,3 +89,9 @@ def test_stage_all_within_its_budget(tmp_path):
     report = (tmp_path / "report.md").read_text()
     assert "budget.minutes" in report
     assert f"V {m['budget_spent_V']:.0f} s of {m['budget_seconds_V']:.0f}" in report  # what each stage took
+    # a later run with a budget of its own in the same directory: the earlier run's figures go
+    run(["stage=export", "env=double_integrator", "experiment=quick", *TINY_NETS, "budget.minutes=5",
+         "export.formats=[onnx]", f"hydra.run.dir={tmp_path}"])  # fmt: skip
+    later = json.loads((tmp_path / "metrics.json").read_text())
+    assert later["budget_minutes"] == 5 and "budget_spent_export" in later
+    assert not any(k.startswith(("budget_seconds_H", "budget_spent_H", "budget_spent_eval")) for k in later)
