@@ -186,17 +186,19 @@ def uniform_states(problem: Problem, n: int, h_value: torch.nn.Module | None, de
             TRANSITION_KEYS[4]: problem.safety_margin(x),
         },
         batch_size=[n],
-    )
-    if h_value is not None:
-        with torch.no_grad():
-            frames.set(H_VALUE, h_value(x).squeeze(-1))
-    return frames.unsqueeze(1)  # the agent dimension of TorchRL's PettingZoo layout
+    ).unsqueeze(1)  # the agent dimension of TorchRL's PettingZoo layout
+    return label_h_value(frames, h_value)
 
 
 def transitions(data: TensorDictBase, h_value: torch.nn.Module | None = None) -> TensorDictBase:
     """Flatten a collector batch ``[num_envs, T]`` into transitions holding ``TRANSITION_KEYS``;
     with the frozen stage-H value ``h_value`` (stage V), also each state's ``H(x)`` at ``H_VALUE``."""
-    frames = data.select(*TRANSITION_KEYS).reshape(-1)
+    return label_h_value(data.select(*TRANSITION_KEYS).reshape(-1), h_value)
+
+
+def label_h_value(frames: TensorDictBase, h_value: torch.nn.Module | None) -> TensorDictBase:
+    """``frames`` with each state's stage-H value ``H(x)`` at ``H_VALUE`` (stage V: the frozen
+    ``h_value``; ``None``: unchanged)."""
     if h_value is not None:
         with torch.no_grad():
             frames.set(H_VALUE, h_value(frames.get(TRANSITION_KEYS[0])).squeeze(-1))

@@ -115,7 +115,7 @@ class StageTrainer:
         self.policy = make_exploration_policy(self.env, self.nets.control, self.nets.disturbance, col.sigma)
         batch_size = int(self.stage_cfg.batch_size)
         #: states of each batch drawn fresh over the box (``uniform_fraction``), the rest replayed
-        self.uniform = int(round(self.stage_cfg.get("uniform_fraction", 0.0) * batch_size))
+        self.uniform = int(round(self.stage_cfg.uniform_fraction * batch_size))
         self.buffer = make_replay_buffer(cfg.replay_buffer.size, batch_size - self.uniform, self.device)
         self.callbacks = stage_callbacks(cfg.train, evaluator, logger, progress, time_limit)
         self.updates, self.frames, self.train_seconds = 0, 0, 0.0
