@@ -105,6 +105,15 @@ export:
 # steps (ras_torchrl/verification/certify.py; the proof: docs/certification.md). Writes
 # <run dir>/certificate/ and the certificate_* figures of metrics.json
 certify:
+  # grid: cells of the sampling box (the proof: docs/certification.md); tubes: whole trajectories
+  # from small start boxes inside the learned RAS set (ras_torchrl/verification/tubes.py); auto: the
+  # grid up to max_dim state dimensions, tubes above
+  method: auto
+  tubes:
+    starts: 100          # start boxes, centred on uniform states of the learned RAS set
+    width: 0.002         # half-width of each start box, as a share of the sampling box's half-width
+    steps: null          # the tubes' horizon (null: eval.steps)
+    max_generators: 64   # the zonotopes' generators kept per step (more: tighter and slower)
   cells: 65536           # grid cells over the sampling box, as many along every state dimension
   # then, this many times, the grid is halved along every dimension where the certified set could
   # grow (the frontier), the other cells keeping their parents' bounds (at most 2^24 cells)
@@ -112,7 +121,7 @@ certify:
   max_rounds: 10000      # cap on the reach rounds (each round adds the cells one step further out)
   action_margin: 1.0e-5  # actions widened by this share of their box's half-width (float32 networks)
   samples: 200000        # uniform states that measure the certified share of the learned set
-  max_dim: 6             # a problem with more state dimensions is refused (the grid grows as cells^n)
+  max_dim: 6             # method=grid refuses a problem with more state dimensions (cells^n)
   minutes: null          # stop bounding cells after this long: the cells left stay undecided
   after_all: false       # true: stage=all ends with certify (minutes on 2-D problems, more above)
 

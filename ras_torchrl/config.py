@@ -228,7 +228,17 @@ class ExportConfig:
 
 
 @dataclass
+class TubesConfig:
+    starts: int = MISSING
+    width: float = MISSING
+    steps: int | None = MISSING
+    max_generators: int = MISSING
+
+
+@dataclass
 class CertifyConfig:
+    method: str = MISSING
+    tubes: TubesConfig = MISSING
     cells: int = MISSING
     splits: int = MISSING
     max_rounds: int = MISSING
@@ -325,6 +335,17 @@ def check_known_keys(node: Any, where: str = "") -> None:
         check_known_keys(node._get_node(key), f"{where}.{key}" if where else str(key))
 
 
+#: ``certify.method``: a grid of cells, tubes from start boxes, or the grid up to ``certify.max_dim``
+CERTIFY_METHODS = ("auto", "grid", "tubes")
+
+
+def certify_method(cfg: DictConfig, state_dim: int) -> str:
+    """The certificate ``stage=certify`` computes for a problem of ``state_dim`` dimensions."""
+    if cfg.certify.method != "auto":
+        return cfg.certify.method
+    return "grid" if state_dim <= cfg.certify.max_dim else "tubes"
+
+
 def validate(cfg: DictConfig) -> None:
     """Fail before any work on the config errors a user can make on the command line (types and
     key names were checked by Hydra against the schema)."""
@@ -341,6 +362,11 @@ def validate(cfg: DictConfig) -> None:
     check_formats(cfg.export.formats)
     _at_least({f"certify.{k}": cfg.certify[k] for k in ("cells", "max_rounds", "samples", "max_dim")}, 1)
     _at_least({f"certify.{k}": cfg.certify[k] for k in ("action_margin", "minutes", "splits")}, 0)
+    if cfg.certify.method not in CERTIFY_METHODS:
+        raise ValueError(f"certify.method must be one of {CERTIFY_METHODS}, got {cfg.certify.method!r}")
+    _at_least({f"certify.tubes.{k}": cfg.certify.tubes[k] for k in ("starts", "steps", "max_generators")}, 1)
+    if not cfg.certify.tubes.width > 0:
+        raise ValueError(f"certify.tubes.width must be > 0, got {cfg.certify.tubes.width}")
     if cfg.export.check_states < 2 or not cfg.export.tolerance > 0:
         raise ValueError("export.check_states must be >= 2 and export.tolerance > 0")
     if cfg.logger.name == "wandb" and cfg.logger.mode not in WANDB_MODES:

@@ -77,3 +77,32 @@ def learned_sets_figure(
     ax.set_title(title or f"{problem.name}: learned sets")
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def tubes_figure(problem: Problem, cert, path, point, dims=(0, 1)) -> None:
+    """``certificate.png`` of a ``TubeCertificate`` (:mod:`.verification.tubes`): the start boxes'
+    centres on the slice ``dims`` through ``point`` by what they certify, and the tubes' median
+    width over the steps."""
+    fig, (ax, aw) = plt.subplots(1, 2, figsize=(12, 5), constrained_layout=True)
+    draw_regions(ax, problem, point, dims)
+    centre = ((cert.lower + cert.upper) / 2).numpy()
+    reached = cert.entry <= cert.steps
+    levels = [
+        ("RAS, no horizon", cert.forever, "tab:blue"),
+        (f"RAS over {cert.steps} steps", cert.horizon & ~cert.forever, "tab:cyan"),
+        ("reaches T safely", reached & ~cert.horizon, "tab:orange"),
+        ("not certified", ~reached & ~cert.horizon, "tab:red"),
+    ]
+    for label, mask, color in levels:
+        ax.scatter(centre[mask.numpy(), dims[0]], centre[mask.numpy(), dims[1]], s=12, color=color,
+                   label=f"{label} ({int(mask.sum())})")  # fmt: skip
+    ax.legend(loc="lower left", fontsize=8)
+    ax.set_title(f"{problem.name}: start boxes (centres; other coordinates vary)")
+    for j, name in enumerate(problem.state_names):
+        aw.plot(cert.width[:, j].numpy(), label=name if j < 10 else None)
+    aw.set_yscale("log")
+    aw.set_xlabel("step")
+    aw.set_ylabel("median width of the tubes' boxes")
+    aw.legend(fontsize=7, ncol=2)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -27,9 +27,9 @@ from .checkpoint import (
     stage_checkpoint_path,
     write_json,
 )
-from .config import plan, validate_eval
+from .config import certify_method, plan, validate_eval
 from .export import export_policy
-from .figures import learned_sets_figure
+from .figures import learned_sets_figure, tubes_figure
 from .logger import make_logger
 from .policy import SwitchingPolicy
 from .report import write_report
@@ -42,11 +42,15 @@ from .verification.falsifier import GradientSettings
 from .verification.grid_reference import grid_sets, learned_values_on_grid
 from .verification.policy_gap import CORNERS_OVERRIDES, actor_limits_the_set, lookahead_networks, policy_gap
 from .verification.set_quality import SetEvaluator
+from .verification.tubes import certify_tubes, summarize_tubes
 
 log = logging.getLogger(__name__)
 #: the figures of ``certificate.json`` that ``metrics.json`` holds too (as ``certificate_<name>``)
-CERTIFICATE_METRICS = ("certified_fraction", "certified_volume", "undecided_volume", "falsified_volume",
-                       "learned_volume", "step_bound", "cells", "seconds")  # fmt: skip
+#: (both methods, then the grid's, then the tubes')
+CERTIFICATE_METRICS = ("method", "certified_fraction", "seconds",
+                       "certified_volume", "undecided_volume", "falsified_volume", "learned_volume",
+                       "step_bound", "cells", "horizon_fraction", "entry_fraction", "entry_steps_median",
+                       "starts", "steps")  # fmt: skip
 
 #: the steps of a plan that train (and checkpoint) a stage
 TRAINED = tuple(STAGES)
@@ -84,10 +88,11 @@ class Pipeline:
         ``resume=true``, never retrained over, and only for the problem it was trained on)."""
         steps = plan(self.cfg)
         p, most = self.problem, self.cfg.certify.max_dim
-        if "certify" in steps and p.state_dim > most:
+        if "certify" in steps and certify_method(self.cfg, p.state_dim) == "grid" and p.state_dim > most:
             raise ValueError(
                 f"stage certify: {p.name} has {p.state_dim} state dimensions, more than certify.max_dim="
-                f"{most}: a grid of cells cannot cover it (docs/certification.md, 'Scale')"
+                f"{most}: a grid of cells cannot cover it (docs/certification.md, 'Scale'); "
+                "certify.method=tubes certifies trajectories from start boxes instead"
             )
         for i, step in enumerate(steps):  # what no earlier step of the plan trains must exist now
             for need in NEEDS.get(step, ()):
@@ -339,12 +344,55 @@ class Pipeline:
         log.info("export: written in %.1f s", time.perf_counter() - start)
 
     def certify(self) -> None:
-        """``certificate/``: the grid cells from which ``pi_RAS`` provably does the RAS task
-        (:mod:`ras_torchrl.verification.certify`), ``certificate.json``, ``boxes.npz``, their figure,
-        and the ``certificate_*`` figures of ``metrics.json`` (and ``report.md``)."""
+        """``certificate/``: what of the learned RAS set ``pi_RAS`` provably does the RAS task for
+        (:mod:`ras_torchrl.verification.certify` on a grid of cells, or
+        :mod:`ras_torchrl.verification.tubes` from start boxes; ``certify.method``),
+        ``certificate.json``, ``boxes.npz``, their figure, and the ``certificate_*`` figures of
+        ``metrics.json`` (and ``report.md``)."""
         c, p = self.cfg.certify, self.problem
         policy, sources = self.switching_policy("certify")
         policy = policy.to("cpu").double()
+        stored = self.run_dir / "counterexamples.pt"
+        counterexamples = torch.load(stored, weights_only=True) if stored.is_file() else None
+        found = [] if counterexamples is None else list(counterexamples["ras"].values())  # per adversary
+        failures = torch.cat([f["x0"] for f in found]) if found else None
+        sequences = torch.cat([f["disturbances"] for f in found]) if found else torch.zeros(0)
+        samples = p.sample(c.samples, generator=torch.Generator().manual_seed(self.cfg.seed)).double()
+        out = self.run_dir / "certificate"
+        out.mkdir(exist_ok=True)
+        if certify_method(self.cfg, p.state_dim) == "grid":
+            summary, arrays = self._certify_grid(policy, samples, failures, out / "certificate.png")
+        else:
+            summary, arrays = self._certify_tubes(policy, samples, failures, out / "certificate.png")
+        write_json(
+            out / "certificate.json",
+            {"problem": p.name, **summary, "action_margin": c.action_margin, "sources": sources},
+        )
+        atomic_write(
+            out / "boxes.npz",
+            lambda f: np.savez(
+                f,
+                **{k: a.numpy() for k, a in arrays.items()},
+                # the falsified boxes' counterexamples: starts and disturbance sequences (OpenLoop)
+                counterexample_x0=np.zeros((0, p.state_dim)) if failures is None else failures.numpy(),
+                counterexample_disturbances=sequences.numpy(),
+            ),
+        )
+        # an earlier certificate's figures (of the other method, say) are not this one's
+        self.metrics = {k: v for k, v in self.metrics.items() if not k.startswith("certificate_")}
+        self.save_metrics({f"certificate_{k}": summary[k] for k in CERTIFICATE_METRICS if k in summary})
+        log.info(
+            "certify (%s): %.3f of the learned RAS set certified in %.1f s",
+            summary["method"],
+            summary["certified_fraction"],
+            summary["seconds"],
+        )
+        if (self.run_dir / "report.md").is_file():
+            write_report(self.run_dir, p, self.cfg, self.metrics, counterexamples)
+
+    def _certify_grid(self, policy: SwitchingPolicy, samples, failures, figure: Path) -> tuple[dict, dict]:
+        """The grid certificate: its summary, the cells' arrays of ``boxes.npz``, its figure."""
+        c, p = self.cfg.certify, self.problem
         log.info("certify: about %d cells over the sampling box of %s", c.cells, p.name)
         cert = certify(
             p,
@@ -356,51 +404,49 @@ class Pipeline:
             c.splits,
             action_margin=c.action_margin,
         )
-        stored = self.run_dir / "counterexamples.pt"
-        counterexamples = torch.load(stored, weights_only=True) if stored.is_file() else None
-        found = [] if counterexamples is None else list(counterexamples["ras"].values())  # per adversary
-        failures = torch.cat([f["x0"] for f in found]) if found else None
-        sequences = torch.cat([f["disturbances"] for f in found]) if found else torch.zeros(0)
         v = policy.v_nets.value()
-        samples = p.sample(c.samples, generator=torch.Generator().manual_seed(self.cfg.seed)).double()
         summary, lower, upper, status = summarize(cert, lambda x: v(x).squeeze(-1) > 0, samples, failures)
-        out = self.run_dir / "certificate"
-        out.mkdir(exist_ok=True)
-        write_json(
-            out / "certificate.json",
-            {"problem": p.name, **summary, "action_margin": c.action_margin, "sources": sources},
-        )
-        atomic_write(
-            out / "boxes.npz",
-            lambda f: np.savez(
-                f,
-                lower=lower.numpy(),
-                upper=upper.numpy(),
-                status=status.numpy(),
-                # the falsified cells' counterexamples: starts and disturbance sequences (OpenLoop)
-                counterexample_x0=np.zeros((0, p.state_dim)) if failures is None else failures.numpy(),
-                counterexample_disturbances=sequences.numpy(),
-            ),
-        )
         point, dims = list(self.cfg.env.slice.point), tuple(self.cfg.env.slice.dims)
         learned_sets_figure(
             p,
             {"AS": lambda x: policy.hg(x.double()) > 0, "RAS": lambda x: v(x.double()).squeeze(-1) > 0},
-            out / "certificate.png",
+            figure,
             point,
             dims,
             title=f"{p.name}: certified cells ({summary['certified_fraction']:.3f} of the learned RAS set)",
             filled={"certified": (cert.contains, "tab:blue")},
         )
-        self.save_metrics({f"certificate_{k}": summary[k] for k in CERTIFICATE_METRICS})
-        log.info(
-            "certify: %.3f of the learned RAS set certified (step bound %d) in %.1f s",
-            summary["certified_fraction"],
-            cert.steps,
-            cert.seconds,
+        return {"method": "grid", **summary}, {"lower": lower, "upper": upper, "status": status}
+
+    def _certify_tubes(self, policy: SwitchingPolicy, samples, failures, figure: Path) -> tuple[dict, dict]:
+        """The tubes' certificate from ``certify.tubes.starts`` boxes centred on ``samples`` of the
+        learned RAS set: its summary, the start boxes' arrays of ``boxes.npz``, its figure."""
+        c, p = self.cfg.certify, self.problem
+        t = c.tubes
+        with torch.no_grad():
+            centres = samples[policy.v_nets.value()(samples).squeeze(-1) > 0][: t.starts]
+        if not len(centres):
+            log.warning("certify: the learned RAS set holds none of certify.samples: no start box to certify")
+        half = t.width * (p.sample_high - p.sample_low).double() / 2
+        steps = t.steps or self.cfg.eval.steps
+        log.info("certify: tubes of %d steps from %d start boxes of %s", steps, len(centres), p.name)
+        cert = certify_tubes(
+            p,
+            policy,
+            centres - half,
+            centres + half,
+            steps,
+            t.max_generators,
+            c.action_margin,
+            progress=self.cfg.progress_bar,
+            minutes=c.minutes,
         )
-        if (self.run_dir / "report.md").is_file():
-            write_report(self.run_dir, p, self.cfg, self.metrics, counterexamples)
+        summary, status = summarize_tubes(cert, failures)
+        point, dims = list(self.cfg.env.slice.point), tuple(self.cfg.env.slice.dims)
+        tubes_figure(p, cert, figure, point, dims)
+        arrays = {"lower": cert.lower, "upper": cert.upper, "status": status, "horizon": cert.horizon,
+                  "entry_step": cert.entry, "median_width": cert.width}  # fmt: skip
+        return summary, arrays
 
     def grid_ras_set(self):
         """Membership of the grid's RAS set (``V > 0``) at any state on 2-D problems, else ``None``."""

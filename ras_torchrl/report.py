@@ -369,20 +369,36 @@ def certificate_lines(metrics: dict, run_dir: Path) -> list[str]:
     if "certificate_certified_fraction" not in metrics:
         return []
     m = {k.removeprefix("certificate_"): v for k, v in metrics.items() if k.startswith("certificate_")}
-    out = [
-        "### Certified",
-        "",
+    body = tube_lines(m) if m.get("method") == "tubes" else grid_certificate_lines(m)
+    out = ["### Certified", "", *body, ""]
+    if (run_dir / "certificate" / "certificate.png").is_file():
+        out += ["![certificate](certificate/certificate.png)", ""]
+    return out
+
+
+def tube_lines(m: dict) -> list[str]:
+    """What the tubes from start boxes certified (``certify.method=tubes``)."""
+    entry = m.get("entry_steps_median")
+    return [
+        f"Tubes from {m['starts']} small start boxes inside the learned RAS set, bounded over {m['steps']} "
+        "steps against every disturbance sequence (docs/certification.md, 'Tubes'): "
+        f"{fmt(m['certified_fraction'])} of the boxes do the RAS task with no horizon, "
+        f"{fmt(m['horizon_fraction'])} over the horizon, and {fmt(m['entry_fraction'])} reach T safely"
+        + (f" (median {entry:.0f} steps)" if entry is not None else "")
+        + f"; {m['seconds']:.0f} s. The boxes: `certificate/`."
+    ]
+
+
+def grid_certificate_lines(m: dict) -> list[str]:
+    """What the grid of cells certified (``certify.method=grid``)."""
+    return [
         f"A sound certificate (docs/certification.md) covers {fmt(m['certified_fraction'])} of the learned "
         f"RAS set: every state of its {fmt(m['certified_volume'])} of certified volume does the RAS task "
         f"against every disturbance sequence, reaching the certified invariant set within {m['step_bound']} "
         f"steps. Undecided inside the learned set: {fmt(m['undecided_volume'])}; falsified (cells holding a "
         f"counterexample): {fmt(m['falsified_volume'])}; {m['cells']} cells, {m['seconds']:.0f} s. Boxes and "
-        "levels: `certificate/`.",
-        "",
+        "levels: `certificate/`."
     ]
-    if (run_dir / "certificate" / "certificate.png").is_file():
-        out += ["![certified cells](certificate/certificate.png)", ""]
-    return out
 
 
 def failure_lines(

@@ -135,6 +135,18 @@ def test_stage_all_writes_checkpoints_metrics_and_grid_values(tmp_path):
     assert "### Certified" in (tmp_path / "report.md").read_text()
     assert (tmp_path / "certificate" / "certificate.png").is_file()
     assert OmegaConf.load(tmp_path / "config_certify.yaml").stage == "certify"
+    # the same run by tubes from start boxes: their files, metrics and report section
+    run([*TINY, "stage=certify", "certify.method=tubes", "certify.tubes.starts=12", "certify.samples=5000",
+         f"hydra.run.dir={tmp_path}"])  # fmt: skip
+    cert = json.loads((tmp_path / "certificate" / "certificate.json").read_text())
+    assert cert["method"] == "tubes" and cert["steps"] == 50 and cert["starts"] <= 12
+    assert 0 <= cert["certified_fraction"] <= cert["horizon_fraction"] <= 1
+    boxes = np.load(tmp_path / "certificate" / "boxes.npz")
+    assert boxes["lower"].shape == (cert["starts"], 2) and (boxes["lower"] < boxes["upper"]).all()
+    assert set(np.unique(boxes["status"])) <= {-1, 0, 1} and boxes["median_width"].shape == (51, 2)
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["certificate_method"] == "tubes" and "certificate_cells" not in metrics
+    assert "Tubes from" in (tmp_path / "report.md").read_text()
     # the switching policy, rebuilt from the run directory, acts on the env's TensorDicts
     problem = get_problem("double_integrator")
     pi = SwitchingPolicy.from_run_dir(problem, tmp_path)
@@ -146,8 +158,10 @@ def test_stage_all_writes_checkpoints_metrics_and_grid_values(tmp_path):
 
 def test_stage_all_without_a_grid_reference_on_vtol(tmp_path):
     """18-D: set quality from rollouts while training, no grid files."""
-    run([*TINY, "env=vtol", "stage=all", f"hydra.run.dir={tmp_path}"])
+    run([*TINY, "env=vtol", "stage=all", "certify.after_all=true", "certify.tubes.starts=8",
+         f"hydra.run.dir={tmp_path}"])  # fmt: skip
     metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["certificate_method"] == "tubes"  # certify.method=auto: 18-D is above max_dim
     assert 0 <= metrics["ras_accuracy"] <= 1
     # a tiny model may learn an empty RAS set: no inside starts, no Claim 3 rates (None)
     if metrics["eval_n_inside"] == 0:
@@ -515,7 +529,8 @@ def test_stage_eval_checks_its_inputs_before_any_work(tmp_path):
         (["stage=X"], "unknown stage 'X'"),
         (["threads=-1"], "threads must be a positive integer or null"),
         (["experiment=vtol_fast", "env=harvester"], "experiment=vtol_fast is a preset for env=vtol"),
-        (["env=vtol", "stage=certify"], "vtol has 18 state dimensions, more than certify.max_dim=6"),
+        (["env=vtol", "stage=certify", "certify.method=grid"], "vtol has 18 state dimensions, more than"),
+        (["certify.method=cells"], "certify.method must be one of ('auto', 'grid', 'tubes')"),
     ],
 )
 def test_bad_config_on_the_command_line_exits_with_the_message(tmp_path, overrides, message):
