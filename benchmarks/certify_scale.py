@@ -22,23 +22,33 @@ from ras_torchrl.policy import SwitchingPolicy
 from ras_torchrl.verification.certify import certify
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def run_parser(description: str, env: str) -> argparse.ArgumentParser:
+    """The arguments both certificate benchmarks take: a run, its problem, torch's threads."""
+    parser = argparse.ArgumentParser(description=description)
     parser.add_argument("run_dir")
-    parser.add_argument("--env", default="double_integrator")
+    parser.add_argument("--env", default=env)
     parser.add_argument("--problem", default=None, help="module:Class for env=custom")
-    parser.add_argument("--cells", type=int, nargs="+", default=[4**7, 4**8, 4**9, 4**10])
-    parser.add_argument("--splits", type=int, nargs="+", default=[0], help="certify.splits values")
     parser.add_argument("--threads", type=int, default=None)
-    args = parser.parse_args()
+    return parser
+
+
+def learned_run(args) -> tuple:
+    """``(problem, pi_RAS in float64, 200,000 uniform states of its learned RAS set)``."""
     if args.threads:
         torch.set_num_threads(args.threads)
     problem = envs.problem_from_config(args.env, args.problem, {})
     policy = SwitchingPolicy.from_run_dir(problem, args.run_dir).double()
-    v = policy.v_nets.value()
     x = problem.sample(200_000, generator=torch.Generator().manual_seed(0)).double()
     with torch.no_grad():
-        inside = x[v(x).squeeze(-1) > 0]
+        return problem, policy, x[policy.v_nets.value()(x).squeeze(-1) > 0]
+
+
+def main() -> None:
+    parser = run_parser(__doc__.splitlines()[0], "double_integrator")
+    parser.add_argument("--cells", type=int, nargs="+", default=[4**7, 4**8, 4**9, 4**10])
+    parser.add_argument("--splits", type=int, nargs="+", default=[0], help="certify.splits values")
+    args = parser.parse_args()
+    problem, policy, inside = learned_run(args)
     print(f"{problem.name}, torch {torch.__version__}, {torch.get_num_threads()} threads")
     print(f"{'cells':>9} {'splits':>6} {'per dim':>8} {'bounded':>9} {'certified share':>16} "
           f"{'stay volume':>12} {'certified volume':>17} {'step bound':>10} {'seconds':>8}")  # fmt: skip

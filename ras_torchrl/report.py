@@ -381,7 +381,7 @@ def tube_lines(m: dict) -> list[str]:
     entry = m.get("entry_steps_median")
     return [
         f"Tubes from {m['starts']} small start boxes inside the learned RAS set, bounded over {m['steps']} "
-        "steps against every disturbance sequence (docs/certification.md, 'Tubes'): "
+        "steps against every disturbance sequence (docs/certification.md, 'Tubes from start boxes'): "
         f"{fmt(m['certified_fraction'])} of the boxes do the RAS task with no horizon, "
         f"{fmt(m['horizon_fraction'])} over the horizon, and {fmt(m['entry_fraction'])} reach T safely"
         + (f" (median {entry:.0f} steps)" if entry is not None else "")
