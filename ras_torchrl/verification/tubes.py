@@ -174,6 +174,7 @@ def tube(
     m = d_mid.numel()
     half_u = (problem.control_high - problem.control_low).double() / 2
     lo = hi = None
+    alive = torch.ones(N, dtype=torch.bool)  # safe at every step so far
     rows = {"lower": [], "upper": [], "safe": [], "in_target": [], "inside": []}
     bar = progress_bar(progress, total=steps, desc="certify: tube steps", leave=False)
     with torch.no_grad():
@@ -190,9 +191,8 @@ def tube(
             rows["inside"].append(
                 torch.zeros(N, dtype=torch.bool) if recurrent is None else recurrent.holds(c, G)
             )
-            if t == steps:
-                break
-            if not torch.stack(rows["safe"]).all(0).any():  # no tube can be certified any more
+            alive &= l.lo > 0
+            if t == steps or not alive.any():  # at the horizon, or no tube can be certified any more
                 break
             if deadline is not None and time.monotonic() > deadline:
                 log.warning("certify: out of time after %d of %d tube steps", t, steps)
