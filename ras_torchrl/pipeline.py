@@ -88,6 +88,12 @@ class Pipeline:
         ``resume=true``, never retrained over, and only for the problem it was trained on)."""
         steps = plan(self.cfg)
         p, most = self.problem, self.cfg.certify.max_dim
+        if "certify" in steps and certify_method(self.cfg, p.state_dim) == "tubes":
+            if self.cfg.certify.tubes.max_generators <= p.state_dim:
+                raise ValueError(
+                    f"certify.tubes.max_generators ({self.cfg.certify.tubes.max_generators}) must exceed "
+                    f"{p.name}'s {p.state_dim} state dimensions"
+                )
         if "certify" in steps and certify_method(self.cfg, p.state_dim) == "grid" and p.state_dim > most:
             raise ValueError(
                 f"stage certify: {p.name} has {p.state_dim} state dimensions, more than certify.max_dim="
@@ -363,7 +369,8 @@ class Pipeline:
         if certify_method(self.cfg, p.state_dim) == "grid":
             summary, arrays = self._certify_grid(policy, samples, failures, out / "certificate.png")
         else:
-            summary, arrays = self._certify_tubes(policy, samples, failures, out / "certificate.png")
+            steps = None if counterexamples is None else counterexamples["steps"]
+            summary, arrays = self._certify_tubes(policy, samples, (failures, steps), out / "certificate.png")
         write_json(
             out / "certificate.json",
             {"problem": p.name, **summary, "action_margin": c.action_margin, "sources": sources},
@@ -418,9 +425,11 @@ class Pipeline:
         )
         return {"method": "grid", **summary}, {"lower": lower, "upper": upper, "status": status}
 
-    def _certify_tubes(self, policy: SwitchingPolicy, samples, failures, figure: Path) -> tuple[dict, dict]:
+    def _certify_tubes(self, policy: SwitchingPolicy, samples, found, figure: Path) -> tuple[dict, dict]:
         """The tubes' certificate from ``certify.tubes.starts`` boxes centred on ``samples`` of the
-        learned RAS set: its summary, the start boxes' arrays of ``boxes.npz``, its figure."""
+        learned RAS set: its summary, the start boxes' arrays of ``boxes.npz``, its figure.
+        ``found``: the counterexample starts and the horizon they failed within."""
+        failures, failure_steps = found
         c, p = self.cfg.certify, self.problem
         t = c.tubes
         with torch.no_grad():
@@ -441,7 +450,7 @@ class Pipeline:
             progress=self.cfg.progress_bar,
             minutes=c.minutes,
         )
-        summary, status = summarize_tubes(cert, failures)
+        summary, status = summarize_tubes(cert, failures, failure_steps)
         point, dims = list(self.cfg.env.slice.point), tuple(self.cfg.env.slice.dims)
         tubes_figure(p, cert, figure, point, dims)
         arrays = {"lower": cert.lower, "upper": cert.upper, "status": status, "horizon": cert.horizon,

@@ -9,8 +9,16 @@ from test_bounds import LinearFeedback
 from envs import get_problem
 from ras_torchrl.networks import StageNetworks
 from ras_torchrl.verification.attack import bang_bang, play
+from ras_torchrl.verification.certify import SoundnessError
 from ras_torchrl.verification.falsifier import GradientSettings, gradient_falsify
-from ras_torchrl.verification.tubes import Parallelotope, box_zonotope, certify_tubes, tube
+from ras_torchrl.verification.tubes import (
+    Parallelotope,
+    TubeCertificate,
+    box_zonotope,
+    certify_tubes,
+    summarize_tubes,
+    tube,
+)
 
 GEN = torch.Generator().manual_seed(0)
 
@@ -52,8 +60,13 @@ def test_a_parallelotope_holds_what_it_is_built_around():
         assert bool(w.holds(c, G).all()), basis
         assert not bool(w.holds(c, 2 * G).all()), f"{basis}: a twice larger set is held too"
         e = 2 * torch.rand(1000, 7, generator=GEN, dtype=torch.float64) - 1
-        pts = c[0] + e @ G[0].T  # points of the first zonotope, inside in w's coordinates
-        assert bool((((pts - w.c) @ w.B_inv.T).abs() <= w.s).all())
+        pts = c[0] + e @ G[0].T  # points of the first zonotope, inside w: P^-1 (x - c) in the unit box
+        assert bool((torch.linalg.solve(w.P, (pts - w.c).T).abs() <= 1).all())
+    # a set that sticks out of w by a hair along one of its edges is not held
+    w = Parallelotope.around((c, G), 0.0, "largest")
+    edge = w.P[:, :1] * (1 + 1e-7)
+    assert not bool(w.holds(w.c[None], edge[None]).all())
+    assert bool(w.holds(w.c[None], (w.P[:, :1] * (1 - 1e-6))[None]).all())
 
 
 @pytest.fixture(scope="module")
@@ -90,3 +103,20 @@ def test_a_planted_failure_is_never_certified(feedback_tubes):
     bad = certify_tubes(p, LinearFeedback(p, x1_bad=0.1), centre - w, centre + w, 100)
     assert not bad.horizon[centre[:, 0] + w > 0.1].any(), "a box holding the planted failure was certified"
     assert bad.horizon.sum() < clean.horizon.sum()
+
+
+def test_a_counterexample_in_a_certified_box_is_a_soundness_error():
+    """Over the same horizon, or for a box certified with no horizon; a start that failed within
+    another horizon only marks its box falsified."""
+    lower = torch.tensor([[0.0, 0.0], [1.0, 1.0]], dtype=torch.float64)
+    cert = TubeCertificate(lower, lower + 1, 10, entry=torch.tensor([0, 11]),
+                           horizon=torch.tensor([True, False]), forever=torch.tensor([False, False]),
+                           recurrent=None, return_step=0, width=torch.zeros(11, 2), seconds=0.0)  # fmt: skip
+    start = torch.tensor([[0.5, 0.5]])
+    with pytest.raises(SoundnessError, match="1 counterexample starts lie in certified start boxes"):
+        summarize_tubes(cert, start, 10)
+    summary, status = summarize_tubes(cert, start, 50)
+    assert status.tolist() == [-1, 0] and summary["falsified_boxes"] == 1
+    cert.forever = cert.horizon.clone()
+    with pytest.raises(SoundnessError):
+        summarize_tubes(cert, start, 50)

@@ -47,6 +47,8 @@ from .certify import CERTIFIED, FALSIFIED, UNDECIDED, SoundnessError, _widened
 
 log = logging.getLogger(__name__)
 
+_EPS = torch.finfo(torch.float64).eps
+
 #: the edges tried for the recurrent set, in order (:meth:`Parallelotope.around`)
 BASES = ("largest", "principal", "axes")
 
@@ -57,7 +59,8 @@ Zonotope = tuple[torch.Tensor, torch.Tensor]
 def box_zonotope(lower: torch.Tensor, upper: torch.Tensor) -> Zonotope:
     """The boxes ``[lower, upper]`` (``[N, n]``) as zonotopes, one generator per dimension."""
     lower, upper = lower.double(), upper.double()
-    return (lower + upper) / 2, torch.diag_embed((upper - lower) / 2)
+    slack = 2 * _EPS * (lower.abs() + upper.abs())  # the rounding of the centre and half-width
+    return (lower + upper) / 2, torch.diag_embed((upper - lower) / 2 + slack)
 
 
 @dataclasses.dataclass
@@ -89,30 +92,37 @@ class Tube:
 
 @dataclasses.dataclass
 class Parallelotope:
-    """``{c + B diag(s) e : |e| <= 1}`` with ``B [n, n]`` invertible (``B_inv`` its inverse)."""
+    """``{c + P e : |e| <= 1}`` with ``P [n, n]`` invertible; ``Q`` a computed inverse and ``rho``
+    a bound of ``|I - Q P|_inf`` (rounding included), so ``|P^-1 z|_inf <= |Q z|_inf / (1 - rho)``."""
 
     c: torch.Tensor
-    B: torch.Tensor
-    B_inv: torch.Tensor
-    s: torch.Tensor
+    P: torch.Tensor
+    Q: torch.Tensor
+    rho: float
 
     def zonotope(self) -> Zonotope:
-        return self.c[None], (self.B * self.s)[None]
+        return self.c[None], self.P[None]
 
     def holds(self, c: torch.Tensor, G: torch.Tensor) -> torch.Tensor:
-        """Whether each zonotope ``c [N, n] + G [N, n, k] e`` lies inside: in ``B``'s coordinates
-        both are boxes; a relative slack covers the rounding of the change of coordinates."""
-        centre = (c - self.c) @ self.B_inv.T
-        reach = torch.einsum("ij,njk->nik", self.B_inv, G).abs().sum(-1)
-        slack = 1e-9 * (centre.abs() + reach + self.s)
-        return (centre.abs() + reach + slack <= self.s).all(-1)
+        """Whether each zonotope ``c [N, n] + G [N, n, k] e`` lies inside: ``|P^-1 (x - c_W)|_inf <= 1``
+        for each of its points ``x``, bounded through ``Q`` and ``rho``, the products' rounding added."""
+        offset = c - self.c
+        centre = (offset @ self.Q.T).abs()
+        reach = torch.einsum("ij,njk->nik", self.Q, G).abs().sum(-1)
+        terms = G.shape[-1] + 2 * c.shape[-1] + 2
+        rounding = (
+            terms
+            * _EPS
+            * (offset.abs() @ self.Q.abs().T + torch.einsum("ij,njk->nik", self.Q.abs(), G.abs()).sum(-1))
+        )
+        return ((centre + reach + rounding) * (1 + 4 * _EPS) <= 1 - self.rho).all(-1)
 
     @classmethod
     def around(cls, forms: Zonotope, inflate: float, basis: str) -> Parallelotope | None:
         """The least parallelotope with edges along ``basis`` that holds every zonotope of
         ``forms``, widened by ``inflate`` of its half-widths; ``basis``: ``"axes"``, ``"principal"``
         (the first form's left singular vectors) or ``"largest"`` (its ``n`` longest generators);
-        ``None`` where those are singular."""
+        ``None`` where those are too few or nearly singular."""
         c, G = forms
         n = c.shape[-1]
         if basis == "axes":
@@ -120,14 +130,20 @@ class Parallelotope:
         elif basis == "principal":
             B = torch.linalg.svd(G[0], full_matrices=True)[0]
         else:
+            if G.shape[-1] < n:
+                return None
             longest = G[0].norm(dim=0).argsort(descending=True)[:n]
             B = G[0][:, longest] / G[0][:, longest].norm(dim=0).clamp(min=1e-300)
-        if torch.linalg.cond(B) > 1e8:
+        if not torch.isfinite(B).all() or torch.linalg.cond(B) > 1e6:
             return None
         B_inv = torch.linalg.inv(B)
         centre = c.mean(0)
         reach = ((c - centre) @ B_inv.T).abs() + torch.einsum("ij,njk->nik", B_inv, G).abs().sum(-1)
-        return cls(centre, B, B_inv, reach.amax(0) * (1 + inflate) + 1e-12)
+        P = B * (reach.amax(0) * (1 + inflate) + 1e-12)
+        Q = torch.linalg.inv(P)
+        residual = torch.eye(n, dtype=torch.float64) - Q @ P
+        rho = float(residual.abs().sum(-1).max() + 2 * n * _EPS * (Q.abs() @ P.abs()).sum(-1).max())
+        return cls(centre, P, Q, rho) if rho < 0.5 else None
 
 
 def _reduce(G: torch.Tensor, r: torch.Tensor, max_generators: int) -> torch.Tensor:
@@ -136,7 +152,7 @@ def _reduce(G: torch.Tensor, r: torch.Tensor, max_generators: int) -> torch.Tens
     generators with the least ``|g|_1 - |g|_inf`` are boxed into one per dimension (Girard 2005)."""
     n = G.shape[-2]
     G = torch.cat((G, torch.diag_embed(r)), dim=-1)
-    G = G[..., G.abs().sum((0, 1)) > 0]  # generators that are zero in every tube
+    G = G[..., G.abs().sum((0, 1)) != 0]  # generators that are zero in every tube
     if G.shape[-1] <= max_generators:
         return G
     keep = max_generators - n
@@ -144,6 +160,7 @@ def _reduce(G: torch.Tensor, r: torch.Tensor, max_generators: int) -> torch.Tens
     order = score.argsort(dim=-1, descending=True)
     kept = torch.gather(G, -1, order[:, None, :keep].expand(-1, n, -1))
     rest = torch.gather(G, -1, order[:, None, keep:].expand(-1, n, -1)).abs().sum(-1)
+    rest = rest * (1 + 2 * G.shape[-1] * _EPS)  # the sum's rounding, outward
     return torch.cat((kept, torch.diag_embed(rest)), dim=-1)
 
 
@@ -187,11 +204,12 @@ def tube(
             except UnboundedOperation as exc:
                 raise UnboundedOperation(f"{type(problem).__name__} cannot be certified: {exc}") from None
             rows["lower"].append(x.lo), rows["upper"].append(x.hi)
-            rows["safe"].append(l.lo > 0), rows["in_target"].append(g.lo > 0)
+            finite = torch.isfinite(c).all(-1) & torch.isfinite(G).all(-1).all(-1)  # else no proof
+            rows["safe"].append((l.lo > 0) & finite), rows["in_target"].append((g.lo > 0) & finite)
             rows["inside"].append(
                 torch.zeros(N, dtype=torch.bool) if recurrent is None else recurrent.holds(c, G)
             )
-            alive &= l.lo > 0
+            alive &= rows["safe"][-1]
             if t == steps or not alive.any():  # at the horizon, or no tube can be certified any more
                 break
             if deadline is not None and time.monotonic() > deadline:
@@ -282,7 +300,7 @@ def certify_tubes(
     forever, recurrent, back = torch.zeros_like(horizon), None, 0
     if horizon.any():
         finals = (t.final[0][horizon], t.final[1][horizon])
-        tries = [Parallelotope.around(finals, share, basis) for basis in BASES for share in inflate]
+        tries = (Parallelotope.around(finals, share, basis) for basis in BASES for share in inflate)
         for w in filter(None, tries):
             back = return_step(problem, policy, w, steps, **kw)
             if back:
@@ -311,16 +329,20 @@ def certify_tubes(
     )
 
 
-def summarize_tubes(cert: TubeCertificate, failures: torch.Tensor | None) -> tuple[dict, torch.Tensor]:
+def summarize_tubes(
+    cert: TubeCertificate, failures: torch.Tensor | None, failure_steps: int | None = None
+) -> tuple[dict, torch.Tensor]:
     """``(summary, status)``: the figures of ``certificate.json`` and the start boxes' statuses of
     ``boxes.npz`` (1: certified forever; 0: not; -1: holding a start of ``failures``, the run's
-    counterexamples). Raises :class:`~.certify.SoundnessError` if a box certified over the horizon
-    holds a failure."""
+    counterexamples over ``failure_steps`` steps). Raises :class:`~.certify.SoundnessError` if a
+    box certified with no horizon, or over the same horizon, holds a failure."""
     status = torch.where(cert.forever, CERTIFIED, UNDECIDED).to(torch.int8)
     if failures is not None and len(failures):
         x = failures.double()[:, None]
         hit = ((x >= cert.lower) & (x <= cert.upper)).all(-1)  # [failures, boxes]
-        bad = hit & cert.horizon
+        # a start that fails within another horizon may still do the task within this one
+        certified = cert.horizon if failure_steps == cert.steps else cert.forever
+        bad = hit & certified
         if bad.any():
             i = int(bad.any(1).nonzero()[0])
             raise SoundnessError(
@@ -341,7 +363,7 @@ def summarize_tubes(cert: TubeCertificate, failures: torch.Tensor | None) -> tup
         "entry_steps_median": float(cert.entry[reached].float().median()) if reached.any() else None,
         "falsified_boxes": int((status == FALSIFIED).sum()),
         "starts": len(cert.lower),
-        "start_width": ((cert.upper - cert.lower) / 2).mean(0).tolist(),
+        "start_width": ((cert.upper - cert.lower) / 2).mean(0).tolist() if len(cert.lower) else None,
         "steps": cert.steps,
         "recurrent_return_step": cert.return_step,
         "seconds": cert.seconds,
