@@ -88,13 +88,13 @@ class Pipeline:
         ``resume=true``, never retrained over, and only for the problem it was trained on)."""
         steps = plan(self.cfg)
         p, most = self.problem, self.cfg.certify.max_dim
-        if "certify" in steps and certify_method(self.cfg, p.state_dim) == "tubes":
-            if self.cfg.certify.tubes.max_generators <= p.state_dim:
-                raise ValueError(
-                    f"certify.tubes.max_generators ({self.cfg.certify.tubes.max_generators}) must exceed "
-                    f"{p.name}'s {p.state_dim} state dimensions"
-                )
-        if "certify" in steps and certify_method(self.cfg, p.state_dim) == "grid" and p.state_dim > most:
+        method = certify_method(self.cfg, p.state_dim) if "certify" in steps else None
+        if method == "tubes" and self.cfg.certify.tubes.max_generators <= p.state_dim:
+            raise ValueError(
+                f"certify.tubes.max_generators ({self.cfg.certify.tubes.max_generators}) must exceed "
+                f"{p.name}'s {p.state_dim} state dimensions"
+            )
+        if method == "grid" and p.state_dim > most:
             raise ValueError(
                 f"stage certify: {p.name} has {p.state_dim} state dimensions, more than certify.max_dim="
                 f"{most}: a grid of cells cannot cover it (docs/certification.md, 'Scale'); "
@@ -370,7 +370,7 @@ class Pipeline:
             summary, arrays = self._certify_grid(policy, samples, failures, out / "certificate.png")
         else:
             steps = None if counterexamples is None else counterexamples["steps"]
-            summary, arrays = self._certify_tubes(policy, samples, (failures, steps), out / "certificate.png")
+            summary, arrays = self._certify_tubes(policy, samples, failures, steps, out / "certificate.png")
         write_json(
             out / "certificate.json",
             {"problem": p.name, **summary, "action_margin": c.action_margin, "sources": sources},
@@ -425,11 +425,12 @@ class Pipeline:
         )
         return {"method": "grid", **summary}, {"lower": lower, "upper": upper, "status": status}
 
-    def _certify_tubes(self, policy: SwitchingPolicy, samples, found, figure: Path) -> tuple[dict, dict]:
+    def _certify_tubes(
+        self, policy: SwitchingPolicy, samples, failures, failure_steps: int | None, figure: Path
+    ) -> tuple[dict, dict]:
         """The tubes' certificate from ``certify.tubes.starts`` boxes centred on ``samples`` of the
         learned RAS set: its summary, the start boxes' arrays of ``boxes.npz``, its figure.
-        ``found``: the counterexample starts and the horizon they failed within."""
-        failures, failure_steps = found
+        ``failures``: the counterexample starts, failed within ``failure_steps`` steps."""
         c, p = self.cfg.certify, self.problem
         t = c.tubes
         with torch.no_grad():
