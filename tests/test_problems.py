@@ -156,7 +156,10 @@ def test_overrides_and_errors():
     p = get_problem("double_integrator", d_max=1.0, dt=0.05)
     assert p.disturbance_high.item() == 1.0 and p.dt == 0.05
     assert get_problem("vtol", pbar_1=[1.0, 1.0, 0.0]).pbar_1 == (1.0, 1.0, 0.0)
-    with pytest.raises(ValueError, match="double_integrator, harvester, vtol"):
+    # the built-in names, and any a user registered (other tests register theirs in this process)
+    with pytest.raises(
+        ValueError, match="unknown problem 'cartpole'; valid names: double_integrator, .*harvester, vtol"
+    ):
         get_problem("cartpole")
     with pytest.raises(ValueError, match="valid constants"):
         get_problem("harvester", gravity=9.8)
