@@ -62,6 +62,7 @@ class StageConfig:
     episode_steps: int = MISSING
     target_fraction: float = MISSING
     uniform_fraction: float = 0.0
+    uniform_pool: int = 1
     network: StageNetworkConfig = field(default_factory=StageNetworkConfig)
 
 
@@ -426,6 +427,7 @@ def validate_ddpg(algo: DictConfig) -> None:
                 f"algo.stages.{name}.uniform_fraction needs algo.critic=value (a Q critic learns from "
                 f"stored transitions only), got algo.critic={algo.critic}"
             )
+        _at_least({f"algo.stages.{name}.uniform_pool": s.uniform_pool}, 1)
         if s.gamma is not None and not 0.0 < s.gamma < 1.0:
             raise ValueError(f"algo.stages.{name}.gamma must be in (0, 1) or null, got {s.gamma}")
         if not 0.0 < s.tau <= 1.0:

@@ -172,13 +172,27 @@ def make_replay_buffer(size: int, batch_size: int, device) -> TensorDictReplayBu
     return TensorDictReplayBuffer(storage=storage, batch_size=int(batch_size))
 
 
-def uniform_states(problem: Problem, n: int, h_value: torch.nn.Module | None, device) -> TensorDictBase:
+def uniform_states(
+    problem: Problem,
+    n: int,
+    h_value: torch.nn.Module | None,
+    device,
+    value: torch.nn.Module | None = None,
+    pool: int = 1,
+) -> TensorDictBase:
     """``n`` states drawn uniformly over the sampling box, with the keys a value critic's loss
     reads: the state and its margins, and with the frozen stage-H value ``h_value`` (stage V) its
     ``H(x)``. A value critic's targets go through the known dynamics, so these need no stored
-    transition: they cover the box where the policies' episodes rarely go. They come from the
-    global torch RNG, so on a CPU they resume with the stage, like the exploration noise."""
-    x = problem.sample(n, device=device)
+    transition: they cover the box where the policies' episodes rarely go. With the stage's learned
+    value ``value`` and ``pool > 1``, they are the ``n`` of ``pool * n`` uniform draws whose
+    ``|W(x)|`` is smallest: the states nearest the learned set's boundary ``W = 0``, where the set
+    is decided (a rank, so no scale of ``W`` enters). They come from the global torch RNG, so on a
+    CPU they resume with the stage, like the exploration noise."""
+    x = problem.sample(n * pool, device=device)
+    if pool > 1:
+        with torch.no_grad():
+            nearest = value(x).squeeze(-1).abs().topk(n, largest=False).indices
+        x = x[nearest]
     frames = TensorDict(
         {
             TRANSITION_KEYS[0]: x,

@@ -205,7 +205,9 @@ class StageTrainer:
         batch = self.buffer.sample().to(self.device)
         if not self.uniform:
             return batch
-        fresh = uniform_states(self.problem, self.uniform, self.loss.rule.h_value, self.device)
+        pool = int(self.stage_cfg.uniform_pool)
+        value = self.nets.value() if pool > 1 else None
+        fresh = uniform_states(self.problem, self.uniform, self.loss.rule.h_value, self.device, value, pool)
         return torch.cat([batch.select(*fresh.keys(True, True)), fresh])
 
     def rate(self) -> float:

@@ -209,6 +209,23 @@ def test_uniform_states_are_value_loss_batches_over_the_box():
     assert torch.isfinite(value)
 
 
+def test_uniform_pool_keeps_the_fresh_states_nearest_the_learned_boundary():
+    """``uniform_pool``: the fresh states are the ``n`` of ``pool * n`` uniform draws with the
+    smallest ``|W|``, so with ``W = 0.5 - |x1|`` they crowd the lines ``|x1| = 0.5`` on both sides."""
+    torch.manual_seed(0)
+    p = get_problem("double_integrator")
+    w = Const(lambda x: 0.5 - x[..., 0].abs())
+    plain = margins(uniform_states(p, 400, None, "cpu"))[0]
+    near = margins(uniform_states(p, 400, None, "cpu", value=w, pool=8))[0]
+    distance = lambda s: (s[..., 0].abs() - 0.5).abs()  # noqa: E731
+    width = float(p.sample_high[0] - p.sample_low[0])
+    assert distance(near).max() <= width / 8  # about 1/8 of the box is this close
+    assert distance(plain).max() > width / 4
+    assert (near[..., 0].abs() < 0.5).any() and (near[..., 0].abs() > 0.5).any()  # both sides
+    low, high = p.sample_low, p.sample_high
+    assert ((near >= low) & (near <= high)).all()
+
+
 @pytest.mark.parametrize("critic", ["q", "value"])
 def test_critic_loss_fits_the_bellman_target(critic):
     torch.manual_seed(0)

@@ -61,7 +61,9 @@ replay_buffer:
 # length, the fraction of resets drawn inside the target set T, the share of each batch drawn
 # fresh and uniform over the sampling box instead of replayed (critic=value only: its targets go
 # through the known f, so any state will do; docs/ablations.md, "Fresh uniform states", says where
-# it helped and where it did not), and this stage's network (null:
+# it helped and where it did not), with uniform_pool > 1 those fresh states being the ones nearest
+# the learned boundary (smallest |W|) among uniform_pool times as many draws, and this stage's
+# network (null:
 # algo.network's key; e.g. stages.V.network.asinh_scale=0.01 for stage V's critic only).
 # The sets {H >= 0}, {V > 0} do not depend on the discount, but a reach after t steps is worth
 # gamma^t g(x_t) in V and RA, which must stay above the critic's noise: 0.98 keeps a 100-step reach
@@ -79,6 +81,7 @@ stages:
     episode_steps: 5
     target_fraction: 0.5
     uniform_fraction: 0.0
+    uniform_pool: 1
     network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null, corners: null}
   V:
     updates: 20000
@@ -88,6 +91,7 @@ stages:
     episode_steps: 50
     target_fraction: 0.1
     uniform_fraction: 0.0
+    uniform_pool: 1
     network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null, corners: null}
   RA:
     updates: 20000
@@ -97,6 +101,7 @@ stages:
     episode_steps: 50
     target_fraction: 0.1
     uniform_fraction: 0.0
+    uniform_pool: 1
     network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null, corners: null}
 train:
   log_interval: 100
