@@ -10,6 +10,8 @@ STAMP  := $(VENV)/.installed
 TORCH  ?= torch==2.13.0
 TORCH_INDEX ?=
 ARGS   ?=
+# the tests in parallel processes (pytest-xdist), one per core up to 4; TEST_ARGS= runs them in one
+TEST_ARGS ?= -n auto --maxprocesses=4 --dist worksteal
 
 .PHONY: run test lint bench venv clean
 
@@ -26,7 +28,7 @@ run: $(STAMP)
 	$(PY) -m ras_torchrl $(ARGS)
 
 test: $(STAMP)
-	$(PY) -m pytest
+	$(PY) -m pytest $(TEST_ARGS)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check . && $(VENV)/bin/ruff format --check .

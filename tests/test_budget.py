@@ -59,7 +59,7 @@ def test_stage_all_within_its_budget(tmp_path):
     """``stage=all`` with a budget far below its updates: every stage stops at its share, the
     evaluation skips what it has no time for, and the whole run but the export (which has no
     share) stays near the budget."""
-    minutes = 0.75
+    minutes = 0.4
     run(
         [
             "stage=all",
