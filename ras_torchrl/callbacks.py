@@ -160,11 +160,14 @@ class Convergence(Callback):
     """A stage that stops when it is done (``algo.train.stop``).
 
     An evaluation improves on the stage when its score beats the score of the last improvement by
-    more than ``tolerance``. After ``patience`` evaluations without one, and ``min_updates``
-    updates, the stage ends (``trainer.stop_reason = "patience"``); ``patience=None`` runs it to its
-    budget of updates. At the end, a stage is converged if it stopped that way, or if its last
-    improvement is at least ``patience`` (else 3) evaluations old; one that reached its budget (or
-    its time, ``"time"``) still improving gets a warning (``trainer.converged = False``).
+    more than ``tolerance``, or, with a grid, when the set's IoU with the grid's (``*_iou_vs_grid``)
+    beats the IoU of its own last improvement so: the score is that IoU times the precision of the
+    claims, and the precision can fall for a while as the policies settle behind a set that still
+    grows. After ``patience`` evaluations without either, and ``min_updates`` updates, the stage
+    ends (``trainer.stop_reason = "patience"``); ``patience=None`` runs it to its budget of updates.
+    At the end, a stage is converged if it stopped that way, or if its last improvement is at least
+    ``patience`` (else 3) evaluations old; one that reached its budget (or its time, ``"time"``)
+    still improving gets a warning (``trainer.converged = False``).
     """
 
     def __init__(self, patience: int | None, tolerance: float, interval: int, min_updates: int = 0):
@@ -175,8 +178,11 @@ class Convergence(Callback):
         score = metrics.get("score")
         if score is None:
             return
+        iou = next((v for k, v in metrics.items() if k.endswith("_iou_vs_grid")), None)
         if score > trainer.reference_score + self.tolerance:
             trainer.reference_score, trainer.improved_at = score, trainer.updates
+        if iou is not None and iou > trainer.reference_iou + self.tolerance:
+            trainer.reference_iou, trainer.improved_at = iou, trainer.updates
         if trainer.stop_reason is not None:  # e.g. its time is up (TimeLimit)
             return
         if out_of_patience(self, self.interval, trainer.updates, trainer.improved_at):

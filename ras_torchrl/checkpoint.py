@@ -133,11 +133,12 @@ class StageCheckpoint:
     batch_updates: int = 0  #: updates done on the collector's latest batch
     #: :class:`~ras_torchrl.callbacks.Convergence`: why the stage ended (``"patience"``, ``"budget"``,
     #: ``"time"``; ``None`` while it runs), whether it had converged, and its last improvement
-    #: (update, score)
+    #: (update, score, and with a grid the set's IoU with the grid's)
     stop_reason: str | None = None
     converged: bool | None = None
     improved_at: int = 0
     reference_score: float = -float("inf")
+    reference_iou: float = -float("inf")
 
     _COUNTERS = ("updates", "frames", "train_seconds")
 

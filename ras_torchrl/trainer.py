@@ -123,7 +123,7 @@ class StageTrainer:
         #: the stop rule's state (:class:`~ras_torchrl.callbacks.Convergence`)
         self.stop_reason: str | None = None
         self.converged: bool | None = None
-        self.improved_at, self.reference_score = 0, -float("inf")
+        self.improved_at, self.reference_score, self.reference_iou = 0, -float("inf"), -float("inf")
         self.last_metrics: dict = {}
         self.best_metrics: dict = {}
         #: ``train.exact_resume``: the replay buffer and the collector's state go with ``last``
@@ -268,6 +268,7 @@ class StageTrainer:
             converged=self.converged,
             improved_at=self.improved_at,
             reference_score=self.reference_score,
+            reference_iou=self.reference_iou,
         )
 
     def save(self, which: str = "last") -> Path:
@@ -291,6 +292,7 @@ class StageTrainer:
         self.last_metrics, self.best_metrics = record.metrics, record.best_metrics
         self.stop_reason, self.converged = record.stop_reason, record.converged
         self.improved_at, self.reference_score = record.improved_at, record.reference_score
+        self.reference_iou = record.reference_iou
         loaded = self.exact_resume and load_buffer(self.buffer, self._buffer_dir(), self.updates)
         if self.exact_resume and not loaded:
             log.warning(

@@ -69,3 +69,30 @@ def test_no_stop_before_min_updates(tmp_path):
     trainer = StageTrainer(DI, "H", algo(400, patience=2, min_updates=40), tmp_path, evaluator=evaluator)
     trainer.train()
     assert trainer.stop_reason == "patience" and trainer.updates == 48  # improved at 40, then 2 evaluations
+
+
+def test_a_set_that_still_grows_is_not_stopped_while_its_policy_settles(tmp_path):
+    """With a grid, the score is the IoU times the precision of the claims. While the precision
+    falls behind a set that still grows, the IoU's progress keeps the stage going; once neither
+    improves, it stops."""
+    iou = [0.5, 0.6, 0.7, 0.8, 0.9, 0.9, 0.9, 0.9, 0.9]
+    precision = [0.9, 0.6, 0.6, 0.6, 0.6, 0.95, 0.95, 0.95, 0.95]
+    calls = []
+
+    def evaluator(nets):
+        k = min(len(calls), len(iou) - 1)
+        calls.append(k)
+        return {"score": iou[k] * precision[k], "ras_iou_vs_grid": iou[k], "ras_precision": precision[k]}
+
+    trainer = StageTrainer(DI, "H", algo(400, patience=3), tmp_path, evaluator=evaluator)
+    best = trainer.train()
+    # the score's best (0.45 at the 1st evaluation) is not beaten until the 6th (0.855); the IoU
+    # improves at the 2nd to 5th. Stopped 3 evaluations after the 6th
+    assert trainer.stop_reason == "patience" and trainer.updates == 36 and len(calls) == 9
+    assert best["score"] == 0.9 * 0.95
+    iou_only = [dict(score=0.5, ras_iou_vs_grid=0.5)] + [dict(score=0.4, ras_iou_vs_grid=0.5)] * 9
+    trainer = StageTrainer(
+        DI, "H", algo(400, patience=3), tmp_path / "b", evaluator=lambda n: iou_only.pop(0)
+    )
+    trainer.train()
+    assert trainer.updates == 16  # no progress on either after the 1st: 3 evaluations later
