@@ -422,11 +422,6 @@ def validate_ddpg(algo: DictConfig) -> None:
                 f"algo.stages.{name}.uniform_fraction must be 0 or in (0, 1) with at least one fresh and "
                 f"one replayed state in batches of {s.batch_size}, got {s.uniform_fraction}"
             )
-        if s.uniform_fraction and algo.critic != "value":
-            raise ValueError(
-                f"algo.stages.{name}.uniform_fraction needs algo.critic=value (a Q critic learns from "
-                f"stored transitions only), got algo.critic={algo.critic}"
-            )
         _at_least({f"algo.stages.{name}.uniform_pool": s.uniform_pool}, 1)
         if s.gamma is not None and not 0.0 < s.gamma < 1.0:
             raise ValueError(f"algo.stages.{name}.gamma must be in (0, 1) or null, got {s.gamma}")

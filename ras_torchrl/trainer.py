@@ -114,8 +114,12 @@ class StageTrainer:
         )
         self.policy = make_exploration_policy(self.env, self.nets.control, self.nets.disturbance, col.sigma)
         batch_size = int(self.stage_cfg.batch_size)
-        #: states of each batch drawn fresh over the box (``uniform_fraction``), the rest replayed
-        self.uniform = int(round(self.stage_cfg.uniform_fraction * batch_size))
+        #: states of each batch drawn fresh over the box (``uniform_fraction``), the rest replayed; a
+        #: Q critic learns from stored transitions only
+        share = self.stage_cfg.uniform_fraction if cfg.critic == "value" else 0.0
+        if share != self.stage_cfg.uniform_fraction:
+            log.info("stage %s: algo.critic=q learns from replayed transitions only (no fresh states)", stage)
+        self.uniform = int(round(share * batch_size))
         self.buffer = make_replay_buffer(cfg.replay_buffer.size, batch_size - self.uniform, self.device)
         self.callbacks = stage_callbacks(cfg.train, evaluator, logger, progress, time_limit)
         self.updates, self.frames, self.train_seconds = 0, 0, 0.0

@@ -411,7 +411,6 @@ def compose(overrides):
         ("algo.stages.V.target_fraction=2", "algo.stages.V.target_fraction must be in [0, 1], got 2"),
         ("algo.stages.V.uniform_fraction=1", "algo.stages.V.uniform_fraction must be 0 or in (0, 1)"),
         ("algo.stages.V.uniform_fraction=0.0001", "one fresh and one replayed state in batches of 1024"),
-        ("algo.critic=q algo.stages.RA.uniform_fraction=0.5", "uniform_fraction needs algo.critic=value"),
         ("algo.stages.V.uniform_pool=0", "algo.stages.V.uniform_pool must be >= 1, got 0"),
         ("algo.gamma=1.5", "gamma must be in (0, 1)"),
         ("algo.stages.V.gamma=1.0", "algo.stages.V.gamma must be in (0, 1)"),

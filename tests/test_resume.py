@@ -119,3 +119,14 @@ def test_resuming_a_finished_stage_with_more_updates_trains_on(tmp_path):
     more.train()
     assert more.done and more.updates == 20
     assert torch.load(tmp_path / "checkpoints" / "H_last.pt")["counters"]["updates"] == 20
+
+
+def test_a_q_critic_learns_from_replayed_transitions_only(tmp_path):
+    """``uniform_fraction`` is a value critic's: a Q critic needs stored actions, so it replays its
+    whole batch (the default's share of fresh states does not refuse ``algo.critic=q``)."""
+    cfg = algo(8, exact=False, uniform=0.5)
+    cfg.critic = "q"
+    trainer = StageTrainer(get_problem("double_integrator"), "H", cfg, tmp_path, seed=0)
+    assert trainer.uniform == 0
+    trainer.train()
+    assert trainer.updates == 8 and trainer.batch().batch_size[0] == 32
