@@ -62,8 +62,9 @@ replay_buffer:
 # fresh and uniform over the sampling box instead of replayed (critic=value only: its targets go
 # through the known f, so any state will do; docs/ablations.md, "Fresh uniform states", says where
 # it helped and where it did not), with uniform_pool > 1 those fresh states being the ones nearest
-# the learned boundary (smallest |W|) among uniform_pool times as many draws, and this stage's
-# network (null:
+# the learned boundary (smallest |W|) among uniform_pool times as many draws (V and RA: half of
+# each batch, the nearest quarter of the draws; a Q critic replays its whole batch), and this
+# stage's network (null:
 # algo.network's key; e.g. stages.V.network.asinh_scale=0.01 for stage V's critic only).
 # The sets {H >= 0}, {V > 0} do not depend on the discount, but a reach after t steps is worth
 # gamma^t g(x_t) in V and RA, which must stay above the critic's noise: 0.98 keeps a 100-step reach
@@ -90,8 +91,8 @@ stages:
     tau: 0.05
     episode_steps: 50
     target_fraction: 0.1
-    uniform_fraction: 0.0
-    uniform_pool: 1
+    uniform_fraction: 0.5
+    uniform_pool: 4
     network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null, corners: null}
   RA:
     updates: 20000
@@ -100,8 +101,8 @@ stages:
     tau: 0.05
     episode_steps: 50
     target_fraction: 0.1
-    uniform_fraction: 0.0
-    uniform_pool: 1
+    uniform_fraction: 0.5
+    uniform_pool: 4
     network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null, corners: null}
 train:
   log_interval: 100

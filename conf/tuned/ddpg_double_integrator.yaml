@@ -5,8 +5,8 @@
 # and a plain value for the actors.
 # Measurements: docs/results/double_integrator.md; the asinh critic: docs/ablations.md.
 algo:
-  # measured with a fixed budget of updates, before the stop rule (algo.train.stop) was on, and
-  # with the slower actors of that time
+  # measured with a fixed budget of updates, before the stop rule (algo.train.stop) was on, with
+  # the slower actors of that time, and on replayed batches only (no fresh states in V and RA)
   train: {stop: {patience: null}}
   optim: {actor_lr: 3.0e-4, actor_update_interval: 2}
   reach_margin_form: false
@@ -15,5 +15,5 @@ algo:
     critic_hidden: [128, 128, 128]
   stages:
     H: {updates: 6000}
-    V: {updates: 12000, gamma: 0.95, network: {asinh_scale: 0.01}}
-    RA: {updates: 5000, gamma: 0.95}
+    V: {updates: 12000, gamma: 0.95, network: {asinh_scale: 0.01}, uniform_fraction: 0.0}
+    RA: {updates: 5000, gamma: 0.95, uniform_fraction: 0.0}

@@ -3,11 +3,11 @@
 # form (algo.reach_margin_form, true by default); stage V trains longest, on batches of 2,048.
 # Measurements: docs/results/harvester.md; the discount and batch-size studies: docs/ablations.md.
 algo:
-  # measured with a fixed budget of updates, before the stop rule (algo.train.stop) was on, and
-  # with the slower actors of that time
+  # measured with a fixed budget of updates, before the stop rule (algo.train.stop) was on, with
+  # the slower actors of that time, and on replayed batches only (no fresh states in V and RA)
   train: {stop: {patience: null}}
   optim: {actor_lr: 3.0e-4, actor_update_interval: 2}
   stages:
     H: {updates: 8000, tau: 0.01}
-    V: {updates: 40000, gamma: 0.95, tau: 0.02, batch_size: 2048}
-    RA: {updates: 10000, gamma: 0.95, tau: 0.02}
+    V: {updates: 40000, gamma: 0.95, tau: 0.02, batch_size: 2048, uniform_fraction: 0.0}
+    RA: {updates: 10000, gamma: 0.95, tau: 0.02, uniform_fraction: 0.0}
