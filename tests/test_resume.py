@@ -16,7 +16,11 @@ def algo(updates: int, exact: bool, uniform: float = 0.0):
     cfg = load_group(CONF / "algo" / "ddpg.yaml")
     cfg.network.actor_hidden, cfg.network.critic_hidden = [16], [32]
     cfg.collector.update(num_envs=8, frames_per_batch=64, updates_per_batch=4, init_random_frames=128)
-    cfg.stages.H.update(updates=updates, batch_size=32, episode_steps=6, uniform_fraction=uniform)
+    # fresh states, when any, are the nearest the learned boundary (the default of stages V and RA)
+    pool = 4 if uniform else 1
+    cfg.stages.H.update(
+        updates=updates, batch_size=32, episode_steps=6, uniform_fraction=uniform, uniform_pool=pool
+    )
     cfg.train.update(eval_interval=10**6, checkpoint_interval=6, exact_resume=exact)
     return cfg
 
@@ -49,7 +53,8 @@ def interrupted_then_resumed(
 
 @pytest.mark.parametrize("exact, uniform", [(True, 0.0), (False, 0.0), (True, 0.25)])
 def test_exact_resume_is_the_same_run(tmp_path, exact, uniform):
-    """With ``uniform_fraction`` too: the fresh states come from the RNG the checkpoint keeps."""
+    """With ``uniform_fraction`` too: the fresh states come from the RNG the checkpoint keeps, and
+    their ranking from the networks it keeps."""
     torch.manual_seed(0)
     p = get_problem("double_integrator")
     straight = StageTrainer(p, "H", algo(24, exact, uniform), tmp_path / "a", seed=3)
