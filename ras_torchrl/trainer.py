@@ -120,6 +120,8 @@ class StageTrainer:
         if share != self.stage_cfg.uniform_fraction:
             log.info("stage %s: algo.critic=q learns from replayed transitions only (no fresh states)", stage)
         self.uniform = int(round(share * batch_size))
+        #: ``uniform_pool > 1``: the online critic's value, which ranks the fresh draws
+        self.boundary_value = self.nets.value() if self.stage_cfg.uniform_pool > 1 else None
         self.buffer = make_replay_buffer(cfg.replay_buffer.size, batch_size - self.uniform, self.device)
         self.callbacks = stage_callbacks(cfg.train, evaluator, logger, progress, time_limit)
         self.updates, self.frames, self.train_seconds = 0, 0, 0.0
@@ -209,9 +211,14 @@ class StageTrainer:
         batch = self.buffer.sample().to(self.device)
         if not self.uniform:
             return batch
-        pool = int(self.stage_cfg.uniform_pool)
-        value = self.nets.value() if pool > 1 else None
-        fresh = uniform_states(self.problem, self.uniform, self.loss.rule.h_value, self.device, value, pool)
+        fresh = uniform_states(
+            self.problem,
+            self.uniform,
+            self.loss.rule.h_value,
+            self.device,
+            self.boundary_value,
+            int(self.stage_cfg.uniform_pool),
+        )
         return torch.cat([batch.select(*fresh.keys(True, True)), fresh])
 
     def rate(self) -> float:
