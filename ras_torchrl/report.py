@@ -43,6 +43,7 @@ COLUMNS = (
 GRID_COLUMNS = (
     ("overclaims falsified", "grid_overclaim_falsified"),
     ("grid-RAS starts failed", "grid_inside_failure_rate"),
+    ("outside both sets, pi_RAS succeeds", "grid_outside_success"),
 )
 POLICY_NAMES = {"ras": "pi_RAS", "ra": "RA policy"}
 
@@ -326,7 +327,11 @@ def write_report(run_dir, problem: Problem, cfg, metrics: dict, counterexamples:
             "",
             f"{fmt(metrics['grid_overclaim_share'])} of the starts inside the learned RAS set lie outside "
             "the grid's (overclaims: a strong adversary should make them fail); starts inside the grid's "
-            "set that `pi_RAS` fails show the learned policy's own suboptimality.",
+            "set that `pi_RAS` fails show the learned policy's own suboptimality. "
+            f"{fmt(metrics.get('grid_missed_share'))} of the starts outside the learned set lie inside the "
+            "grid's (the set misses them); from the starts outside both sets, `pi_RAS` should fail, and "
+            "where it succeeds the adversary is weaker than the worst case: Claim 2 counts those as errors "
+            "that the exact set would make too.",
             "",
             table(
                 ["adversary", *(h for h, _ in GRID_COLUMNS)],

@@ -18,7 +18,7 @@ from ras_torchrl.tabular.solver import solve
 from ras_torchrl.verification.arena import Arena
 from ras_torchrl.verification.attack import Attack, OpenLoop, play
 from ras_torchrl.verification.best_response import BestResponseSettings, train_best_response
-from ras_torchrl.verification.claims import strongest
+from ras_torchrl.verification.claims import policy_metrics, strongest
 from ras_torchrl.verification.falsifier import GradientSettings, gradient_falsify, smooth_robustness
 
 DI = get_problem("double_integrator")
@@ -251,3 +251,16 @@ def test_a_grid_score_counts_only_the_claims_the_policy_keeps():
         assert m["ra_iou_vs_grid"] > 0.99  # the set is the grid's (interpolated between nodes)
         assert 0.05 < m["ra_precision"] < 0.95
         assert m["score"] == pytest.approx(m["ra_iou_vs_grid"] * m["ra_precision"])
+
+
+def test_grid_figures_split_claim_2_errors_by_cause():
+    """Against the exact set, an outside start where pi_RAS succeeds is either a start the learned
+    set misses (inside the grid's set) or one the adversary let through (outside both)."""
+    ok = torch.tensor([True, False, True, True, False, True])  # 2 inside starts, then 4 outside
+    in_truth = torch.tensor([True, False, True, False, False, False])
+    empty = torch.zeros(6, 0, 1)
+    out = policy_metrics("ras", {"learned": Attack(ok, ok, empty)}, 2, in_truth)
+    assert out["ras_accuracy"] == pytest.approx(2 / 6)
+    assert out["grid_inside_failure_rate"] == 0.0  # both grid-RAS starts succeed
+    assert out["grid_overclaim_falsified"] == 1.0  # the one overclaim fails
+    assert out["grid_outside_success"] == pytest.approx(2 / 3)  # starts 3, 5 of 3, 4, 5

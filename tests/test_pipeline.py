@@ -68,6 +68,8 @@ def test_stage_all_writes_checkpoints_metrics_and_grid_values(tmp_path):
         "grid_overclaim_share",
         "grid_overclaim_falsified_strongest",
         "grid_inside_failure_rate_gradient",
+        "grid_missed_share",
+        "grid_outside_success_strongest",
     ):
         assert key in metrics, key
         assert metrics[key] is None or 0 <= metrics[key] <= (1 if "seconds" not in key else 1e4)

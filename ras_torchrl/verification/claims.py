@@ -67,8 +67,11 @@ def evaluate_claims(
 
     ``truth`` (the exact RAS set, e.g. the grid's on 2-D problems) adds the validation figures:
     ``grid_overclaim_share`` (learned-RAS starts outside the true set), ``grid_overclaim_falsified*``
-    (the share of those each adversary makes fail) and ``grid_inside_failure_rate*`` (starts in the
-    true set that ``pi_RAS`` fails anyway).
+    (the share of those each adversary makes fail), ``grid_inside_failure_rate*`` (starts in the
+    true set that ``pi_RAS`` fails anyway), ``grid_missed_share`` (outside starts inside the true
+    set: what the learned set misses) and ``grid_outside_success*`` (outside starts outside the
+    true set too, from which ``pi_RAS`` succeeds: accuracy errors that the exact set would make as
+    well, because the adversary is weaker there than the worst case).
 
     Returns ``(metrics, counterexamples)``: the failing starts inside the learned RAS set, per
     policy (``"ras"``, ``"ra"``) and adversary, as plain tensors (start ``x0 [K, n]``, the
@@ -106,6 +109,7 @@ def evaluate_claims(
     in_truth = None if truth is None else truth(policies["ras"][1]).to(x_in.device)
     if in_truth is not None:
         out["grid_overclaim_share"] = rate(~in_truth[:n_in])
+        out["grid_missed_share"] = rate(in_truth[n_in:])
     for key, (control, x0) in policies.items():
         summary, first = strongest(attacks[key], names)
         attacks[key]["strongest"] = summary
@@ -174,6 +178,7 @@ def policy_metrics(key: str, attacks: dict[str, Attack], n_in: int, in_truth: to
             if in_truth is not None:
                 out[f"grid_overclaim_falsified{suffix}"] = rate(~ok[:n_in][~in_truth[:n_in]])
                 out[f"grid_inside_failure_rate{suffix}"] = rate(~ok[in_truth])
+                out[f"grid_outside_success{suffix}"] = rate(ok[n_in:][~in_truth[n_in:]])
         else:
             out[f"ra_success_rate{suffix}"] = rate(ok)
             out[f"ra_reach_rate{suffix}"] = rate(attack.reached)
