@@ -18,9 +18,11 @@ reach_margin_form: true
 # not depend on it (ras_torchrl/reachability.py, scale_reach); a reach after t steps is worth
 # gamma^t * reach_scale * g, so a larger factor keeps slow reaches above the critic's noise
 reach_scale: 1.0
+# the widths: the smallest measured that keeps the sets and the claims of the wider ones
+# (docs/ablations.md, "Network width"); an update costs about half of one at [128, 128] / [256] x 3
 network:
-  actor_hidden: [128, 128]
-  critic_hidden: [256, 256, 256]
+  actor_hidden: [64, 64]
+  critic_hidden: [128, 128, 128]
   activation: silu
   # critic members; the stage's value is the lowest (2: twin critics, a set is claimed only where
   # both agree). Trained on the same target, the combined value also gives that target.

@@ -10,9 +10,6 @@ algo:
   train: {stop: {patience: null}}
   optim: {actor_lr: 3.0e-4, actor_update_interval: 2}
   reach_margin_form: false
-  network:
-    actor_hidden: [64, 64]
-    critic_hidden: [128, 128, 128]
   stages:
     H: {updates: 6000}
     V: {updates: 12000, gamma: 0.95, network: {asinh_scale: 0.01}, uniform_fraction: 0.0}

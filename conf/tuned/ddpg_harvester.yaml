@@ -7,6 +7,8 @@ algo:
   # the slower actors of that time, and on replayed batches only (no fresh states in V and RA)
   train: {stop: {patience: null}}
   optim: {actor_lr: 3.0e-4, actor_update_interval: 2}
+  # the widths these results were measured with (the default's are half as wide)
+  network: {actor_hidden: [128, 128], critic_hidden: [256, 256, 256]}
   stages:
     H: {updates: 8000, tau: 0.01}
     V: {updates: 40000, gamma: 0.95, tau: 0.02, batch_size: 2048, uniform_fraction: 0.0}

@@ -8,6 +8,8 @@ algo:
   # the slower actors of that time, and on replayed batches only (no fresh states in V and RA)
   train: {stop: {patience: null}}
   optim: {actor_lr: 3.0e-4, actor_update_interval: 2}
+  # the widths these results were measured with (the default's are half as wide)
+  network: {actor_hidden: [128, 128], critic_hidden: [256, 256, 256]}
   reach_margin_form: false
   stages:
     H: {updates: 10000, tau: 0.01}
