@@ -63,6 +63,7 @@ class StageConfig:
     target_fraction: float = MISSING
     uniform_fraction: float = 0.0
     uniform_pool: int = 1
+    disturbance_corners: int = 0
     network: StageNetworkConfig = field(default_factory=StageNetworkConfig)
 
 
@@ -423,6 +424,7 @@ def validate_ddpg(algo: DictConfig) -> None:
                 f"one replayed state in batches of {s.batch_size}, got {s.uniform_fraction}"
             )
         _at_least({f"algo.stages.{name}.uniform_pool": s.uniform_pool}, 1)
+        _at_least({f"algo.stages.{name}.disturbance_corners": s.disturbance_corners}, 0)
         if s.gamma is not None and not 0.0 < s.gamma < 1.0:
             raise ValueError(f"algo.stages.{name}.gamma must be in (0, 1) or null, got {s.gamma}")
         if not 0.0 < s.tau <= 1.0:

@@ -53,7 +53,8 @@ def make_networks(problem: Problem, cfg: DictConfig, stage: str, rule: TargetRul
 def make_loss(
     problem: Problem, cfg: DictConfig, stage: str, nets: StageNetworks, rule: TargetRule
 ) -> MaxMinDDPGLoss:
-    """The max-min loss of ``stage`` on ``nets`` (``algo.critic``, the stage's discount)."""
+    """The max-min loss of ``stage`` on ``nets`` (``algo.critic``, the stage's discount, the
+    candidates of its targets)."""
     return MaxMinDDPGLoss(
         nets.control,
         nets.disturbance,
@@ -64,6 +65,7 @@ def make_loss(
         stage_gamma(cfg, stage),
         loss_function=cfg.critic_loss.loss_function,
         corners=nets.config["corners"],
+        disturbance_corners=int(cfg.stages[stage].disturbance_corners),
     )
 
 

@@ -58,6 +58,12 @@ class MaxMinDDPGLoss(LossModule):
         critic_type: ``"q"`` or ``"value"``.
         gamma: discount factor in (0, 1).
         loss_function: ``"l2"``, ``"l1"`` or ``"smooth_l1"`` (TorchRL's ``distance_loss``).
+        corners: ``critic="value"``: each box with at most this many corners adds them to the
+            target actors' actions as candidates (``max_u min_d`` over them, :meth:`_candidate_game`).
+        disturbance_corners: the same for the disturbance box alone (the larger of the two counts
+            applies to it): the targets' ``min_d`` then also ranges over its corners, where a
+            control-affine system's worst case lies, so ``W`` does not trust a disturbance actor
+            that missed it; a minimum only lowers the target, so it adds no overestimate.
 
     The batch's keys are those of TorchRL's PettingZoo layout by default; ``set_keys(...)`` plugs
     in another (e.g. ``observation=("agents", "observation")``). ``loss_value`` writes each state's
@@ -103,6 +109,7 @@ class MaxMinDDPGLoss(LossModule):
         gamma: float = 0.95,
         loss_function: str = "l2",
         corners: int = 0,
+        disturbance_corners: int = 0,
     ):
         super().__init__()  # the arguments were checked with the config (ras_torchrl.config)
         self.convert_to_functional(control_actor, "control_actor", create_target_params=True)
@@ -123,7 +130,7 @@ class MaxMinDDPGLoss(LossModule):
         )
         self.register_buffer(
             "disturbance_corners",
-            box_corners(problem.disturbance_low, problem.disturbance_high, corners),
+            box_corners(problem.disturbance_low, problem.disturbance_high, max(corners, disturbance_corners)),
             persistent=False,
         )
         self.candidates = critic_type == "value" and bool(

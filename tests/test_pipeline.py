@@ -431,6 +431,7 @@ def compose(overrides):
         ("algo.network.asinh_scale=-1", "algo.network.asinh_scale must be >= 0"),
         ("algo.stages.V.network.asinh_scale=-1", "algo.stages.V.network.asinh_scale must be >= 0"),
         ("algo.stages.V.network.corners=-4", "algo.stages.V.network.corners must be >= 0"),
+        ("algo.stages.RA.disturbance_corners=-1", "algo.stages.RA.disturbance_corners must be >= 0"),
         ("export.formats=[onnx,tflite]", "export.formats: unknown or empty"),
         ("export.check_states=1", "export.check_states must be >= 2"),
         ("+algo.stages.RA.network.width=3", "algo.stages.RA.network: unknown keys ['width']"),

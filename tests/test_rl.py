@@ -464,6 +464,27 @@ def test_loss_keys_plug_in_another_layout_and_write_the_td_error():
         loss.set_keys(reward="r")
 
 
+def test_disturbance_corners_give_the_targets_min_over_the_corners_with_the_actors_control():
+    """``disturbance_corners`` alone: the targets' ``min_d`` also ranges over the disturbance box's
+    corners, the control stays the actor's, so a target can only fall."""
+    torch.manual_seed(0)
+    p = get_problem("double_integrator")
+    nets = StageNetworks(p, {"critic": "value", **NET})
+    nn.init.normal_(nets.critic.module.net[-1].weight)  # critics start constant: give this one a slope
+    make = lambda n: MaxMinDDPGLoss(  # noqa: E731
+        nets.control, nets.disturbance, nets.critic, TargetRule("H"), p, "value", 0.95, disturbance_corners=n
+    )
+    x = p.sample(256, generator=torch.Generator().manual_seed(3))
+    with torch.no_grad():
+        u = nets.control.module(x)
+        _, cd = candidates(p, nets, x)
+        worst = torch.stack([nets.value()(p.step(x, u, d))[:, 0] for d in cd]).amin(0)
+        robust, plain = (make(n)._next_values(batch(p, x))[:, 0, -1] for n in (4, 0))
+        torch.testing.assert_close(robust, worst)
+        assert (robust <= plain).all() and (robust < plain - 1e-3).any()
+    assert len(make(1).disturbance_corners) == 0  # a box with more corners than allowed adds none
+
+
 def test_run_dir_of_inverts_the_checkpoint_layout(tmp_path):
     """A report finds the learning curves of evaluated checkpoints in their run directories."""
     assert run_dir_of(stage_checkpoint_path(tmp_path / "run", "V", "best")) == tmp_path / "run"

@@ -65,8 +65,11 @@ replay_buffer:
 # through the known f, so any state will do; docs/ablations.md, "Fresh uniform states", says where
 # it helped and where it did not), with uniform_pool > 1 those fresh states being the ones nearest
 # the learned boundary (smallest |W|) among uniform_pool times as many draws (V and RA: half of
-# each batch, the nearest quarter of the draws; a Q critic replays its whole batch), and this
-# stage's network (null:
+# each batch, the nearest quarter of the draws; a Q critic replays its whole batch), a disturbance
+# box with at most disturbance_corners corners adding them to the disturbance actor's action in the
+# targets' min over d (critic=value; the worst case of a control-affine system lies on them, so the
+# value and the control learn against it, not against an actor that missed it; 0: the actor alone,
+# as in the paper), and this stage's network (null:
 # algo.network's key; e.g. stages.V.network.asinh_scale=0.01 for stage V's critic only).
 # The sets {H >= 0}, {V > 0} do not depend on the discount, but a reach after t steps is worth
 # gamma^t g(x_t) in V and RA, which must stay above the critic's noise: 0.98 keeps a 100-step reach
@@ -85,6 +88,7 @@ stages:
     target_fraction: 0.5
     uniform_fraction: 0.0
     uniform_pool: 1
+    disturbance_corners: 0
     network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null, corners: null}
   V:
     updates: 20000
@@ -95,6 +99,7 @@ stages:
     target_fraction: 0.1
     uniform_fraction: 0.5
     uniform_pool: 4
+    disturbance_corners: 0
     network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null, corners: null}
   RA:
     updates: 20000
@@ -105,6 +110,7 @@ stages:
     target_fraction: 0.1
     uniform_fraction: 0.5
     uniform_pool: 4
+    disturbance_corners: 0
     network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null, corners: null}
 train:
   log_interval: 100
