@@ -68,8 +68,8 @@ replay_buffer:
 # each batch, the nearest quarter of the draws; a Q critic replays its whole batch), a disturbance
 # box with at most disturbance_corners corners adding them to the disturbance actor's action in the
 # targets' min over d (critic=value; the worst case of a control-affine system lies on them, so the
-# value and the control learn against it, not against an actor that missed it; 0: the actor alone,
-# as in the paper), and this stage's network (null:
+# value learns against it, not against an actor that missed it; 0: the actor alone, as in the paper;
+# docs/ablations.md, "The paper's problems at the user default"), and this stage's network (null:
 # algo.network's key; e.g. stages.V.network.asinh_scale=0.01 for stage V's critic only).
 # The sets {H >= 0}, {V > 0} do not depend on the discount, but a reach after t steps is worth
 # gamma^t g(x_t) in V and RA, which must stay above the critic's noise: 0.98 keeps a 100-step reach
