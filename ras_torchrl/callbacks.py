@@ -82,8 +82,9 @@ class CallbackList(Callback):
 
 
 class Evaluation(Callback):
-    """``evaluator(nets)`` every ``interval`` updates and at the last: ``trainer.last_metrics``,
-    then every callback's :meth:`~Callback.on_evaluate`."""
+    """``evaluator(nets)`` every ``interval`` updates and at the last, with the discount the stage
+    trains at (``gamma``): ``trainer.last_metrics``, then every callback's
+    :meth:`~Callback.on_evaluate`."""
 
     def __init__(self, evaluator: Evaluator, interval: int):
         self.evaluator, self.interval = evaluator, int(interval)
@@ -93,7 +94,7 @@ class Evaluation(Callback):
             return
         trainer.nets.eval()
         with torch.no_grad():
-            metrics = self.evaluator(trainer.nets)
+            metrics = {**self.evaluator(trainer.nets), "gamma": trainer.gamma}
         trainer.nets.train()
         trainer.last_metrics = metrics
         trainer.callbacks.on_evaluate(trainer, metrics)

@@ -139,6 +139,10 @@ class StageCheckpoint:
     improved_at: int = 0
     reference_score: float = -float("inf")
     reference_iou: float = -float("inf")
+    #: ``algo.stages.<S>.retry_gammas``: how many the stage has gone on at, and the update the
+    #: latest began (``gamma`` is the one it trains at)
+    retries: int = 0
+    retry_start: int = 0
 
     _COUNTERS = ("updates", "frames", "train_seconds")
 

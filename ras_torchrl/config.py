@@ -64,6 +64,7 @@ class StageConfig:
     uniform_fraction: float = 0.0
     uniform_pool: int = 1
     disturbance_corners: int = 0
+    retry_gammas: list[float] = field(default_factory=list)
     network: StageNetworkConfig = field(default_factory=StageNetworkConfig)
 
 
@@ -427,6 +428,10 @@ def validate_ddpg(algo: DictConfig) -> None:
         _at_least({f"algo.stages.{name}.disturbance_corners": s.disturbance_corners}, 0)
         if s.gamma is not None and not 0.0 < s.gamma < 1.0:
             raise ValueError(f"algo.stages.{name}.gamma must be in (0, 1) or null, got {s.gamma}")
+        if not all(0.0 < g < 1.0 for g in s.retry_gammas):
+            raise ValueError(
+                f"algo.stages.{name}.retry_gammas must each be in (0, 1), got {list(s.retry_gammas)}"
+            )
         if not 0.0 < s.tau <= 1.0:
             raise ValueError(f"algo.stages.{name}.tau must be in (0, 1], got {s.tau}")
         if not 1 <= s.batch_size <= algo.replay_buffer.size:

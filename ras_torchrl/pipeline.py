@@ -216,8 +216,10 @@ class Pipeline:
         best = trainer.train()
         self.save_metrics(
             {
-                **{k: v for k, v in best.items() if k != "score"},
+                **{k: v for k, v in best.items() if k not in ("score", "gamma")},
                 f"score_{stage}": best.get("score"),
+                f"gamma_{stage}": best.get("gamma"),  # the discount its best checkpoint was trained at
+                f"discounts_{stage}": trainer.discounts[: trainer.retries + 1],  # the ones it ran at, in turn
                 f"train_seconds_{stage}": trainer.train_seconds,
                 f"updates_{stage}": trainer.updates,
                 f"stop_{stage}": trainer.stop_reason,

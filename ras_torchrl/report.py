@@ -191,6 +191,13 @@ def stage_stop_lines(metrics: dict) -> list[str]:
             lines.append(
                 f"- stage {s}: stopped at update {n}, at its {seconds:.0f} s of `budget.minutes`; {state}."
             )
+        ran = metrics.get(f"discounts_{s}") or []
+        if len(ran) > 1:
+            lines.append(
+                f"  It ran at gamma {', then '.join(f'{g:g}' for g in ran)} "
+                f"(`algo.stages.{s}.retry_gammas`), each from the best checkpoint before it; the best "
+                f"was trained at gamma {metrics[f'gamma_{s}']:g}."
+            )
     if "budget_minutes" in metrics:
         skipped = metrics.get("eval_skipped_adversaries")
         spent = [

@@ -94,7 +94,11 @@ class StageTrainer:
         self.provenance = dict(provenance or {})
         self.stage_cfg, col = cfg.stages[stage], cfg.collector
         self.total = int(self.stage_cfg.updates)  #: the stage's budget of updates
-        self.gamma = stage_gamma(cfg, stage)
+        #: the stage's discount, then ``retry_gammas``: the ones it goes on at after it stops
+        self.discounts = [stage_gamma(cfg, stage), *map(float, self.stage_cfg.get("retry_gammas") or [])]
+        self.gamma = self.discounts[0]
+        #: how many of ``retry_gammas`` it has gone on at, and the update the latest began
+        self.retries, self.retry_start = 0, 0
         torch.manual_seed(seed)
         rule = TargetRule(stage, h_value, cfg.hg_threshold, cfg.reach_margin_form, cfg.reach_scale)
         self.nets = make_networks(problem, cfg, stage, rule).to(self.device)
@@ -172,7 +176,7 @@ class StageTrainer:
         self.callbacks.on_train_start(self)
         try:
             batches = iter(collector)
-            while self.updates < self.total and self.stop_reason is None:
+            while self.updates < self.total and (self.stop_reason is None or self._retry()):
                 if self.batch_updates == per_batch:  # collect: the latest batch has had its updates
                     data = next(batches)
                     self.buffer.extend(transitions(data, self.loss.rule.h_value))
@@ -196,6 +200,39 @@ class StageTrainer:
     def last_update(self) -> bool:
         """Whether the update just made is the stage's last (its budget of updates, or its time)."""
         return self.updates >= self.total or self.stop_reason == "time"
+
+    def _retry(self) -> bool:
+        """``algo.stages.<S>.retry_gammas``: a stage the rule stopped goes on at the next discount,
+        from its best checkpoint, with its full patience, if the last discount it ran at was its
+        first or improved it. A discount that learns slow reaches (a reach after ``t`` steps is
+        worth ``gamma^t g``) can be one at which the critic's errors grow instead (they decay by
+        ``1 - gamma`` per backup); the best checkpoint keeps the better of the two."""
+        if self.stop_reason != "patience" or self.retries + 1 >= len(self.discounts):
+            return False
+        if self.retries and self.improved_at <= self.retry_start:
+            return False
+        best = StageCheckpoint.from_payload(
+            load_checkpoint(stage_checkpoint_path(self.run_dir, self.stage, "best"), self.problem, self.stage)
+        )
+        self.loss.load_state_dict(best.loss)
+        self.learner.load_optimizers(best.optimizers)
+        self.retries += 1
+        self._set_gamma()
+        self.retry_start = self.improved_at = self.updates
+        self.stop_reason = None
+        log.info(
+            "stage %s: stopped at gamma %g; goes on at gamma %g from its best checkpoint (update %d)",
+            self.stage,
+            self.discounts[self.retries - 1],
+            self.gamma,
+            best.updates,
+        )
+        self.save("last")
+        return True
+
+    def _set_gamma(self) -> None:
+        self.gamma = self.discounts[self.retries]
+        self.loss.gamma.fill_(self.gamma)
 
     def _still_done(self) -> bool:
         """A stage stopped by ``train.stop.patience`` stays stopped unless the patience is now
@@ -280,6 +317,8 @@ class StageTrainer:
             improved_at=self.improved_at,
             reference_score=self.reference_score,
             reference_iou=self.reference_iou,
+            retries=self.retries,
+            retry_start=self.retry_start,
         )
 
     def save(self, which: str = "last") -> Path:
@@ -304,6 +343,15 @@ class StageTrainer:
         self.stop_reason, self.converged = record.stop_reason, record.converged
         self.improved_at, self.reference_score = record.improved_at, record.reference_score
         self.reference_iou = record.reference_iou
+        if record.retries >= len(self.discounts):
+            raise ValueError(
+                f"cannot resume stage {self.stage}: its checkpoint went on at {record.retries} "
+                f"discount(s) after gamma {self.discounts[0]}, more than "
+                f"algo.stages.{self.stage}.retry_gammas holds ({self.discounts[1:]}); set it back, or "
+                "use another hydra.run.dir"
+            )
+        self.retries, self.retry_start = record.retries, record.retry_start
+        self._set_gamma()
         loaded = self.exact_resume and load_buffer(self.buffer, self._buffer_dir(), self.updates)
         if self.exact_resume and not loaded:
             log.warning(

@@ -3,7 +3,11 @@
 import logging
 from pathlib import Path
 
+import pytest
+import torch
+
 from envs import get_problem
+from ras_torchrl.checkpoint import load_checkpoint
 from ras_torchrl.config import load_group
 from ras_torchrl.trainer import StageTrainer
 
@@ -11,11 +15,11 @@ CONF = Path(__file__).resolve().parents[1] / "conf"
 DI = get_problem("double_integrator")
 
 
-def algo(updates: int, patience, min_updates: int = 0):
+def algo(updates: int, patience, min_updates: int = 0, retry_gammas=()):
     cfg = load_group(CONF / "algo" / "ddpg.yaml")
     cfg.network.actor_hidden, cfg.network.critic_hidden = [16], [32]
     cfg.collector.update(num_envs=8, frames_per_batch=64, updates_per_batch=4, init_random_frames=128)
-    cfg.stages.H.update(updates=updates, batch_size=32, episode_steps=6)
+    cfg.stages.H.update(updates=updates, batch_size=32, episode_steps=6, retry_gammas=list(retry_gammas))
     cfg.train.update(eval_interval=4, checkpoint_interval=8)
     cfg.train.stop.update(patience=patience, tolerance=0.01, min_updates=min_updates)
     return cfg
@@ -96,3 +100,50 @@ def test_a_set_that_still_grows_is_not_stopped_while_its_policy_settles(tmp_path
     )
     trainer.train()
     assert trainer.updates == 16  # no progress on either after the 1st: 3 evaluations later
+
+
+def test_a_stopped_stage_goes_on_at_its_retry_discounts_while_they_improve(tmp_path, monkeypatch):
+    """``retry_gammas``: once the rule stops the stage, it goes on at the next discount from its best
+    checkpoint, with its full patience; a discount that does not improve it ends the stage."""
+    # gamma 0.95: improves to the 3rd evaluation (12), stops at 24. 0.8: improves at 28, stops at
+    # 40. 0.7: no improvement, stops at 52; 0.6 is never run
+    scores = [0.1, 0.2, 0.3, 0.3, 0.3, 0.3, 0.35, 0.35, 0.35, 0.35, 0.3, 0.3, 0.3, 0.9]
+    evaluator, calls = scripted(scores)
+    best_path = tmp_path / "checkpoints" / "H_best.pt"
+    restored = []
+    original = StageTrainer._retry
+
+    def spy(trainer):
+        best = load_checkpoint(best_path)["loss"] if best_path.is_file() else None
+        moved = original(trainer)
+        if moved:
+            now = trainer.loss.state_dict()
+            restored.append(all(torch.equal(now[k], v) for k, v in best.items()))
+        return moved
+
+    monkeypatch.setattr(StageTrainer, "_retry", spy)
+    cfg = algo(400, patience=3, retry_gammas=[0.8, 0.7, 0.6])
+    trainer = StageTrainer(DI, "H", cfg, tmp_path, evaluator=evaluator)
+    best = trainer.train()
+    assert trainer.updates == 52 and len(calls) == 13 and trainer.stop_reason == "patience"
+    assert trainer.retries == 2 and trainer.gamma == 0.7 and float(trainer.loss.gamma) == pytest.approx(0.7)
+    assert restored == [True, True]  # each discount starts from the best checkpoint's networks
+    assert best["score"] == 0.35 and best["gamma"] == 0.8
+    assert load_checkpoint(best_path)["gamma"] == 0.8
+    # resumed, it is already trained at its last discount; with fewer retry discounts it cannot go on
+    again = StageTrainer(DI, "H", cfg, tmp_path, evaluator=evaluator, resume=True)
+    assert again.retries == 2 and float(again.loss.gamma) == pytest.approx(0.7)
+    again.train()
+    assert again.updates == 52
+    with pytest.raises(ValueError, match="retry_gammas"):
+        StageTrainer(DI, "H", algo(400, patience=3, retry_gammas=[0.8]), tmp_path, resume=True)
+
+
+def test_no_retry_without_the_stop_rule(tmp_path):
+    """A stage that runs to its cap (``train.stop.patience`` null, as the paper's tuned files) never
+    goes on at ``retry_gammas``."""
+    evaluator, _ = scripted([0.5])
+    cfg = algo(24, patience=None, retry_gammas=[0.8])
+    trainer = StageTrainer(DI, "H", cfg, tmp_path, evaluator=evaluator)
+    trainer.train()
+    assert trainer.updates == 24 and trainer.retries == 0 and trainer.gamma == 0.95

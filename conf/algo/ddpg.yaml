@@ -69,7 +69,10 @@ replay_buffer:
 # box with at most disturbance_corners corners adding them to the disturbance actor's action in the
 # targets' min over d (critic=value; the worst case of a control-affine system lies on them, so the
 # value learns against it, not against an actor that missed it; 0: the actor alone, as in the paper;
-# docs/ablations.md, "The paper's problems at the user default"), and this stage's network (null:
+# docs/ablations.md, "The paper's problems at the user default"), the discounts it goes on at, in
+# turn, once the stop rule (train.stop) has ended it, each from its best checkpoint and only while
+# the previous one improved it (a discount that keeps slow reaches can be one at which the critic's
+# errors grow; [] : none), and this stage's network (null:
 # algo.network's key; e.g. stages.V.network.asinh_scale=0.01 for stage V's critic only).
 # The sets {H >= 0}, {V > 0} do not depend on the discount, but a reach after t steps is worth
 # gamma^t g(x_t) in V and RA, which must stay above the critic's noise: 0.98 keeps a 100-step reach
@@ -89,6 +92,7 @@ stages:
     uniform_fraction: 0.0
     uniform_pool: 1
     disturbance_corners: 0
+    retry_gammas: []
     network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null, corners: null}
   V:
     updates: 20000
@@ -100,6 +104,7 @@ stages:
     uniform_fraction: 0.5
     uniform_pool: 4
     disturbance_corners: 0
+    retry_gammas: [0.95]
     network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null, corners: null}
   RA:
     updates: 20000
@@ -111,6 +116,7 @@ stages:
     uniform_fraction: 0.5
     uniform_pool: 4
     disturbance_corners: 0
+    retry_gammas: [0.95]
     network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null, corners: null}
 train:
   log_interval: 100
