@@ -63,7 +63,8 @@ class MaxMinDDPGLoss(LossModule):
         disturbance_corners: the same for the disturbance box alone (the larger of the two counts
             applies to it): the targets' ``min_d`` then also ranges over its corners, where a
             control-affine system's worst case lies, so ``W`` does not trust a disturbance actor
-            that missed it; a minimum only lowers the target, so it adds no overestimate.
+            that missed it; a minimum only lowers the target, so it adds no overestimate. The
+            control actor then ascends the same minimum (:meth:`loss_actor`).
 
     The batch's keys are those of TorchRL's PettingZoo layout by default; ``set_keys(...)`` plugs
     in another (e.g. ``observation=("agents", "observation")``). ``loss_value`` writes each state's
@@ -249,13 +250,21 @@ class MaxMinDDPGLoss(LossModule):
         return loss.mean(), {"pred_value": pred.detach().mean(), "target_value": target.mean()}
 
     def loss_actor(self, td: TensorDictBase) -> torch.Tensor:
-        """``-W(x, pi_u(x), pi_d(x))``: ``pi_u`` ascends the frozen critic, ``pi_d`` descends it."""
+        """``-W(x, pi_u(x), pi_d(x))``: ``pi_u`` ascends the frozen critic, ``pi_d`` descends it.
+        With disturbance corners (``critic="value"``), ``pi_u`` ascends what the targets back up,
+        ``min_d W(f(x, pi_u(x), d))`` over ``pi_d``'s action and the corners, and ``pi_d`` descends
+        ``W`` at ``pi_u``'s action."""
         x = td.get(self.tensor_keys.observation).detach()
-        u = self._act(x, "control")
-        d = reverse_gradient(self._act(x, "disturbance"))
+        u, d = self._act(x, "control"), self._act(x, "disturbance")
+        # the actors' head: the first (a two-head critic's plain value; the only one otherwise)
+        head = lambda nxt: combine_members(self.critic.module.heads(nxt)[..., 0])  # noqa: E731
         with hold_out_net(self.critic):  # the critic is a fixed landscape for the actors
-            # the actors' head: the first (a two-head critic's plain value; the only one otherwise)
-            return -combine_members(self._critic_heads(x, u, d)[..., 0]).mean()
+            if not (self.critic_type == "value" and len(self.disturbance_corners)):
+                return -combine_members(self._critic_heads(x, u, reverse_gradient(d))[..., 0]).mean()
+            descent = combine_members(self._critic_heads(x, u.detach(), reverse_gradient(d))[..., 0])
+            empty = self.control_corners[:0]
+            _, w = candidate_game(self.problem, head, x, u, d.detach(), empty, self.disturbance_corners)
+            return -(w[0].amin(0) + descent).mean()
 
     def forward(self, td: TensorDictBase) -> TensorDict:
         loss_value, info = self.loss_value(td)

@@ -485,6 +485,38 @@ def test_disturbance_corners_give_the_targets_min_over_the_corners_with_the_acto
     assert len(make(1).disturbance_corners) == 0  # a box with more corners than allowed adds none
 
 
+def test_with_disturbance_corners_the_control_actor_ascends_the_targets_min_over_them():
+    """The control actor ascends ``min_d W(f(x, pi_u, d))`` over the disturbance actor's action
+    and the box's corners (what the targets back up); the disturbance actor still descends ``W``
+    at the control actor's action."""
+    torch.manual_seed(0)
+    p = get_problem("double_integrator")
+    nets = StageNetworks(p, {"critic": "value", **NET})
+    nn.init.normal_(nets.critic.module.net[-1].weight)
+    loss = MaxMinDDPGLoss(
+        nets.control, nets.disturbance, nets.critic, TargetRule("H"), p, "value", 0.95, disturbance_corners=4
+    )
+    x = p.sample(256, generator=torch.Generator().manual_seed(3))
+
+    def grads(objective):
+        nets.zero_grad()
+        objective().backward()
+        return [q.grad.clone() for q in (*nets.control.parameters(), *nets.disturbance.parameters())]
+
+    def expected():
+        u, d = nets.control.module(x), nets.disturbance.module(x)
+        value = lambda nxt: nets.critic.module.heads(nxt)[..., 0, 0]  # noqa: E731
+        ds = [d.detach(), *(c.expand_as(d) for c in disturbance_vertices(p))]
+        worst = torch.stack([value(p.step(x, u, di)) for di in ds])
+        return -worst.amin(0).mean() + value(p.step(x, u.detach(), d)).mean()
+
+    got, want = grads(lambda: loss.loss_actor(batch(p, x))), grads(expected)
+    for g, w in zip(got, want):
+        torch.testing.assert_close(g, w)
+    plain = MaxMinDDPGLoss(nets.control, nets.disturbance, nets.critic, TargetRule("H"), p, "value", 0.95)
+    assert any(not torch.allclose(g, w) for g, w in zip(grads(lambda: plain.loss_actor(batch(p, x))), got))
+
+
 def test_run_dir_of_inverts_the_checkpoint_layout(tmp_path):
     """A report finds the learning curves of evaluated checkpoints in their run directories."""
     assert run_dir_of(stage_checkpoint_path(tmp_path / "run", "V", "best")) == tmp_path / "run"

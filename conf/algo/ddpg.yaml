@@ -67,9 +67,9 @@ replay_buffer:
 # the learned boundary (smallest |W|) among uniform_pool times as many draws (V and RA: half of
 # each batch, the nearest quarter of the draws; a Q critic replays its whole batch), a disturbance
 # box with at most disturbance_corners corners adding them to the disturbance actor's action in the
-# targets' min over d (critic=value; the worst case of a control-affine system lies on them, so the
-# value learns against it, not against an actor that missed it; 0: the actor alone, as in the paper;
-# docs/ablations.md, "The paper's problems at the user default"), the discounts it goes on at, in
+# targets' min over d and in the one the control actor ascends (critic=value; the worst case of a
+# control-affine system lies on them, so the value and the control learn against it, not against
+# an actor that missed it; 0: the actor alone, as in the paper), the discounts it goes on at, in
 # turn, once the stop rule (train.stop) has ended it, each from its best checkpoint and only while
 # the previous one improved it (a discount that keeps slow reaches can be one at which the critic's
 # errors grow; [] : none), and this stage's network (null:
