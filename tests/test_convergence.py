@@ -9,6 +9,7 @@ import torch
 from envs import get_problem
 from ras_torchrl.checkpoint import load_checkpoint
 from ras_torchrl.config import load_group
+from ras_torchrl.report import stage_stop_lines
 from ras_torchrl.trainer import StageTrainer
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
@@ -147,3 +148,25 @@ def test_no_retry_without_the_stop_rule(tmp_path):
     trainer = StageTrainer(DI, "H", cfg, tmp_path, evaluator=evaluator)
     trainer.train()
     assert trainer.updates == 24 and trainer.retries == 0 and trainer.gamma == 0.95
+
+
+def test_the_report_says_why_each_stage_stopped_and_at_which_discounts():
+    lines = stage_stop_lines(
+        {
+            "stop_H": "budget",
+            "converged_H": False,
+            "updates_H": 12000,
+            "stop_V": "patience",
+            "updates_V": 11000,
+            "discounts_V": [0.98, 0.95],
+            "gamma_V": 0.95,
+            "stop_RA": "patience",
+            "updates_RA": 9000,
+            "discounts_RA": [0.98],
+            "gamma_RA": 0.98,
+        }
+    )
+    text = "\n".join(lines)
+    assert "stage H: **not converged**" in text and "stage V: stopped at update 11000" in text
+    assert "It ran at gamma 0.98, then 0.95" in text and "the best was trained at gamma 0.95" in text
+    assert text.count("It ran at") == 1  # stage RA ran at its first discount only
