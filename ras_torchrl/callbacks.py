@@ -186,7 +186,7 @@ class Convergence(Callback):
             trainer.reference_iou, trainer.improved_at = iou, trainer.updates
         if trainer.stop_reason is not None:  # e.g. its time is up (TimeLimit)
             return
-        if out_of_patience(self, self.interval, trainer.updates, trainer.improved_at):
+        if out_of_patience(self, self.interval, trainer.updates, trainer.patience_start()):
             trainer.stop_reason = "patience"
             log.info(
                 "stage %s: stopped at update %d: no improvement above %.3g in its last %d evaluations",

@@ -218,7 +218,7 @@ class StageTrainer:
         self.learner.load_optimizers(best.optimizers)
         self.retries += 1
         self._set_gamma()
-        self.retry_start = self.improved_at = self.updates
+        self.retry_start = self.updates  # its patience counts from here (patience_start)
         self.stop_reason = None
         log.info(
             "stage %s: stopped at gamma %g; goes on at gamma %g from its best checkpoint (update %d)",
@@ -234,11 +234,16 @@ class StageTrainer:
         self.gamma = self.discounts[self.retries]
         self.loss.gamma.fill_(self.gamma)
 
+    def patience_start(self) -> int:
+        """The update the stop rule's patience counts from: the last improvement, or the start of
+        the latest retry discount if that is later."""
+        return max(self.improved_at, self.retry_start)
+
     def _still_done(self) -> bool:
         """A stage stopped by ``train.stop.patience`` stays stopped unless the patience is now
         larger (or off)."""
         return out_of_patience(
-            self.cfg.train.stop, self.cfg.train.eval_interval, self.updates, self.improved_at
+            self.cfg.train.stop, self.cfg.train.eval_interval, self.updates, self.patience_start()
         )
 
     def batch(self) -> TensorDictBase:

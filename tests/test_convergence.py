@@ -140,6 +140,16 @@ def test_a_stopped_stage_goes_on_at_its_retry_discounts_while_they_improve(tmp_p
         StageTrainer(DI, "H", algo(400, patience=3, retry_gammas=[0.8]), tmp_path, resume=True)
 
 
+def test_a_retry_that_reaches_the_cap_without_improving_is_converged(tmp_path):
+    """The retry's patience counts from its start, but its start is not an improvement: a stage
+    whose retry reaches the cap without improving had converged."""
+    evaluator, _ = scripted([0.1, 0.2, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3])
+    trainer = StageTrainer(DI, "H", algo(28, patience=3, retry_gammas=[0.8]), tmp_path, evaluator=evaluator)
+    trainer.train()
+    assert trainer.retries == 1 and trainer.updates == 28 and trainer.stop_reason == "budget"
+    assert trainer.converged is True and trainer.improved_at == 12
+
+
 def test_no_retry_without_the_stop_rule(tmp_path):
     """A stage that runs to its cap (``train.stop.patience`` null, as the paper's tuned files) never
     goes on at ``retry_gammas``."""
