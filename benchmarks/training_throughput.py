@@ -19,6 +19,7 @@ problem's default batch size.
 
 ``--corners N``: instead, the same stage-V loop without and with ``algo.stages.V.network.corners=N``
 (the box corners as candidate actions): both rates and the cost per update of the candidates.
+``--target-steps K``: the same with ``algo.stages.V.target_steps=K`` against 1 (the k-step targets).
 """
 
 from __future__ import annotations
@@ -60,12 +61,13 @@ def loop_rate(problem: str, critic: str, updates: int) -> float:
         return trainer.updates / trainer.train_seconds
 
 
-def stage_v_rate(problem: str, updates: int, batch_size: int | None = None, corners: int = 0) -> float:
+def stage_v_rate(problem: str, updates: int, batch_size: int | None = None, **keys) -> float:
     """Updates per second of the value-critic stage-V loop with ``algo.stages.V.batch_size``
-    (``None``: the problem's default) and ``algo.stages.V.network.corners``."""
+    (``None``: the problem's default) and the ``algo.stages.V`` keys ``keys`` (dotted names)."""
     p = get_problem(problem)
     cfg = algo_config(problem, "value", updates, stage="V")
-    cfg.stages.V.network.corners = corners
+    for key, value in keys.items():
+        OmegaConf.update(cfg.stages.V, key, value)
     if batch_size is not None:
         cfg.stages.V.batch_size = cfg.collector.init_random_frames = batch_size
     h_value = StageNetworks(p, {"critic": "value", **cfg.network}).eval().value()
@@ -105,17 +107,21 @@ def main() -> None:
     mode.add_argument("--compile", action="store_true", help="eager vs torch.compile, end to end")
     mode.add_argument("--batch-sizes", type=int, nargs="+", help="stage-V rate per V batch size")
     mode.add_argument("--corners", type=int, help="stage-V rate without and with network.corners")
+    mode.add_argument("--target-steps", type=int, help="stage-V rate at target_steps 1 and K")
     args = parser.parse_args()
-    if args.corners:
+    for key, base, value in (("network.corners", 0, args.corners), ("target_steps", 1, args.target_steps)):
+        if not value:
+            continue
         print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, median of {args.repeats} runs")
-        print(f"{'problem':<18} {'corners':>8} {'V upd/s':>8} {'cost':>6}")
+        print(f"{'problem':<18} {key:>16} {'V upd/s':>8} {'cost':>6}")
         for name in args.problems:
-            rates = {
-                c: statistics.median(stage_v_rate(name, args.updates, corners=c) for _ in range(args.repeats))
-                for c in (0, args.corners)
-            }
-            for c, rate in rates.items():
-                print(f"{name:<18} {c:>8} {rate:>8.1f} {rates[0] / rate:>6.2f}", flush=True)
+            rates = {}
+            for v in (base, value):
+                rates[v] = statistics.median(
+                    stage_v_rate(name, args.updates, **{key: v}) for _ in range(args.repeats)
+                )
+            for v, rate in rates.items():
+                print(f"{name:<18} {v:>16} {rate:>8.1f} {rates[base] / rate:>6.2f}", flush=True)
         return
     if args.batch_sizes:
         print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, median of {args.repeats} runs")

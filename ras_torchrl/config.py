@@ -65,6 +65,7 @@ class StageConfig:
     uniform_pool: int = 1
     disturbance_corners: int = 0
     retry_gammas: list[float] = field(default_factory=list)
+    target_steps: int = 1
     network: StageNetworkConfig = field(default_factory=StageNetworkConfig)
 
 
@@ -426,6 +427,7 @@ def validate_ddpg(algo: DictConfig) -> None:
             )
         _at_least({f"algo.stages.{name}.uniform_pool": s.uniform_pool}, 1)
         _at_least({f"algo.stages.{name}.disturbance_corners": s.disturbance_corners}, 0)
+        _at_least({f"algo.stages.{name}.target_steps": s.target_steps}, 1)
         if s.gamma is not None and not 0.0 < s.gamma < 1.0:
             raise ValueError(f"algo.stages.{name}.gamma must be in (0, 1) or null, got {s.gamma}")
         if not all(0.0 < g < 1.0 for g in s.retry_gammas):

@@ -19,6 +19,8 @@ thing in which stages H, V and RA differ); each network's gradient is clipped to
 
 from __future__ import annotations
 
+import logging
+
 import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
@@ -31,6 +33,8 @@ from .loss import MaxMinDDPGLoss
 from .networks import StageNetworks
 from .targets import TargetRule
 
+log = logging.getLogger(__name__)
+
 
 def stage_network(cfg: DictConfig, stage: str) -> dict:
     """The network config of ``stage``: ``algo.network`` with the non-null keys of
@@ -38,6 +42,16 @@ def stage_network(cfg: DictConfig, stage: str) -> dict:
     override = OmegaConf.to_container(cfg.stages[stage].get("network") or {})
     mine = {k: v for k, v in override.items() if v is not None}
     return {"critic": cfg.critic, **OmegaConf.to_container(cfg.network), **mine}
+
+
+def target_steps(cfg: DictConfig, stage: str) -> int:
+    """``algo.stages.<stage>.target_steps`` with a value critic; 1 with a Q critic, whose targets
+    come from stored transitions (the path needs the known ``f``)."""
+    steps = int(cfg.stages[stage].target_steps)
+    if steps > 1 and cfg.critic != "value":
+        log.info("stage %s: a Q critic backs up one step (target_steps needs critic=value)", stage)
+        return 1
+    return steps
 
 
 def stage_gamma(cfg: DictConfig, stage: str) -> float:
@@ -66,6 +80,7 @@ def make_loss(
         loss_function=cfg.critic_loss.loss_function,
         corners=nets.config["corners"],
         disturbance_corners=int(cfg.stages[stage].disturbance_corners),
+        target_steps=target_steps(cfg, stage),
     )
 
 

@@ -15,6 +15,11 @@ With ``network.asinh_scale = c > 0`` the critic has two heads: the set's value, 
 plain value that the actors ascend and descend, regressed on its own target (README, "Critic in
 asinh space").
 
+With ``target_steps = k > 1`` (``critic="value"``) the target backs up ``k`` steps along the
+target actors' path through ``f``, ``min(avoid_0, max(reach_0, gamma min(avoid_1, ... gamma
+V'(x_k))))``: where the actors come to rest (``x_1 = x_0``) a value is ``gamma^k`` times itself,
+so a false positive there shrinks by ``1 - gamma^k`` per backup instead of ``1 - gamma``.
+
 With ``network.ensemble = n > 1`` (README, "Stabilising stage V") ``W`` is the lowest of the
 critic's ``n`` members (twin critics for 2, see :mod:`ras_torchrl.networks`).
 """
@@ -65,6 +70,8 @@ class MaxMinDDPGLoss(LossModule):
             control-affine system's worst case lies, so ``W`` does not trust a disturbance actor
             that missed it; a minimum only lowers the target, so it adds no overestimate. The
             control actor then ascends the same minimum (:meth:`loss_actor`).
+        target_steps: ``critic="value"``: the backups of each target along the target actors'
+            path (:meth:`targets`; 1: the paper's one-step target).
 
     The batch's keys are those of TorchRL's PettingZoo layout by default; ``set_keys(...)`` plugs
     in another (e.g. ``observation=("agents", "observation")``). ``loss_value`` writes each state's
@@ -111,6 +118,7 @@ class MaxMinDDPGLoss(LossModule):
         loss_function: str = "l2",
         corners: int = 0,
         disturbance_corners: int = 0,
+        target_steps: int = 1,
     ):
         super().__init__()  # the arguments were checked with the config (ras_torchrl.config)
         self.convert_to_functional(control_actor, "control_actor", create_target_params=True)
@@ -122,6 +130,7 @@ class MaxMinDDPGLoss(LossModule):
         #: the discount, a (non-persistent) buffer: it moves with the loss's device
         self.register_buffer("gamma", torch.tensor(float(gamma)), persistent=False)
         self.loss_function = loss_function
+        self.target_steps = int(target_steps)
         #: candidate actions (critic="value"): the corners of each box with at most ``corners`` of
         #: them, besides the target actors' actions (buffers: they move with the loss's device)
         self.register_buffer(
@@ -185,6 +194,10 @@ class MaxMinDDPGLoss(LossModule):
         the candidates (:meth:`_candidate_game`)."""
         k = self.tensor_keys
         x = td.get(("next", *_tuple(k.observation)) if self.critic_type == "q" else k.observation)
+        return self._bootstrap(x)
+
+    def _bootstrap(self, x: torch.Tensor) -> torch.Tensor:
+        """The target networks' value one step on from ``x`` (``critic="value"``), every head."""
         u, d = self._act(x, "control", target=True), self._act(x, "disturbance", target=True)
         if self.candidates:
             return self._candidate_game(x, u, d)
@@ -209,14 +222,22 @@ class MaxMinDDPGLoss(LossModule):
 
     def targets(self, td: TensorDictBase) -> torch.Tensor:
         """The stage's Bellman target at the batch for every head, ``[B, 1, heads]``: one backup
-        of the target networks' next value (:meth:`_next_values`). One pass serves both heads of
-        a two-head critic: they share the target critic's forward."""
+        of the target networks' next value (:meth:`_next_values`), or ``target_steps`` backups
+        along the target actors' path through ``f`` to the value after it. One pass serves both
+        heads of a two-head critic: they share the path and the target critic's forward."""
         k = self.tensor_keys
         x = td.get(k.observation)
-        avoid, reach = self.rule(x, td.get(k.target_margin), td.get(k.safety_margin), td.get(k.h_value, None))
-        return bellman_target(
-            avoid[..., None], reach[..., None], self._next_values(td), self.gamma, self.rule.undiscounted
-        )
+        backups = [self.rule(x, td.get(k.target_margin), td.get(k.safety_margin), td.get(k.h_value, None))]
+        for _ in range(1, self.target_steps):
+            u, d = self._act(x, "control", target=True), self._act(x, "disturbance", target=True)
+            x = self.problem.step(x, u, d)
+            backups.append(self.rule(x, self.problem.target_margin(x), self.problem.safety_margin(x)))
+        value = self._next_values(td) if self.target_steps == 1 else self._bootstrap(x)
+        for avoid, reach in reversed(backups):
+            value = bellman_target(
+                avoid[..., None], reach[..., None], value, self.gamma, self.rule.undiscounted
+            )
+        return value
 
     def values(self, td: TensorDictBase) -> torch.Tensor:
         """The online critic at the batch, ``[B, 1, members, heads]``: ``Q(x, u, d)`` of the stored

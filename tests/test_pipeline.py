@@ -418,6 +418,7 @@ def compose(overrides):
         ("algo.stages.V.gamma=1.0", "algo.stages.V.gamma must be in (0, 1)"),
         ("algo.stages.H.tau=0", "algo.stages.H.tau must be in (0, 1]"),
         ("algo.stages.V.retry_gammas=[0.9,1]", "algo.stages.V.retry_gammas must each be in (0, 1)"),
+        ("algo.stages.V.target_steps=0", "algo.stages.V.target_steps must be >= 1, got 0"),
         ("algo.network.activation=gelu", "unknown activation 'gelu'"),
         ("logger=wandb logger.mode=sometimes", "logger.mode must be one of"),
         ("eval.adversaries=[bang_bang,hurricane]", "unknown eval.adversaries ['hurricane']"),

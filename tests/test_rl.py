@@ -517,6 +517,30 @@ def test_with_disturbance_corners_the_control_actor_ascends_the_targets_min_over
     assert any(not torch.allclose(g, w) for g, w in zip(grads(lambda: plain.loss_actor(batch(p, x))), got))
 
 
+@pytest.mark.parametrize("stage", ["H", "RA"])
+def test_a_k_step_target_is_one_backup_of_the_k_minus_1_step_target_one_step_on(stage):
+    """``target_steps = k``: the target at ``x`` backs up, once, the ``(k-1)``-step target at the
+    next state of the target actors' path, ``x_1 = f(x, pi_u'(x), pi_d'(x))``; so at a state the
+    actors keep still, a value is ``gamma^k`` times itself."""
+    torch.manual_seed(0)
+    p = get_problem("double_integrator")
+    nets = StageNetworks(p, {"critic": "value", **NET})
+    nn.init.normal_(nets.critic.module.net[-1].weight)
+    rule = TargetRule(stage)
+    make = lambda k: MaxMinDDPGLoss(  # noqa: E731
+        nets.control, nets.disturbance, nets.critic, rule, p, "value", 0.9, target_steps=k
+    )
+    x = p.sample(256, generator=torch.Generator().manual_seed(3))
+    with torch.no_grad():
+        x1 = p.step(x, nets.control.module(x), nets.disturbance.module(x))
+        avoid, reach = rule(x, p.target_margin(x), p.safety_margin(x))
+        for k in (2, 3):
+            one_on = make(k - 1).targets(batch(p, x1))[:, 0]
+            expected = bellman_target(avoid[:, None], reach[:, None], one_on, 0.9, rule.undiscounted)
+            torch.testing.assert_close(make(k).targets(batch(p, x))[:, 0], expected)
+        assert not torch.allclose(make(2).targets(batch(p, x)), make(1).targets(batch(p, x)))
+
+
 def test_run_dir_of_inverts_the_checkpoint_layout(tmp_path):
     """A report finds the learning curves of evaluated checkpoints in their run directories."""
     assert run_dir_of(stage_checkpoint_path(tmp_path / "run", "V", "best")) == tmp_path / "run"

@@ -72,7 +72,10 @@ replay_buffer:
 # an actor that missed it; 0: the actor alone, as in the paper), the discounts it goes on at, in
 # turn, once the stop rule (train.stop) has ended it, each from its best checkpoint and only while
 # the previous one improved it (a discount that keeps slow reaches can be one at which the critic's
-# errors grow; [] : none), and this stage's network (null:
+# errors grow; [] : none), the steps each target backs up along the target actors' path through f
+# (critic=value; where the actors come to rest a value is gamma^k times itself, so a false positive
+# there fades by 1 - gamma^k per backup, not 1 - gamma; 1: the paper's one-step target), and this
+# stage's network (null:
 # algo.network's key; e.g. stages.V.network.asinh_scale=0.01 for stage V's critic only).
 # The sets {H >= 0}, {V > 0} do not depend on the discount, but a reach after t steps is worth
 # gamma^t g(x_t) in V and RA, which must stay above the critic's noise: 0.98 keeps a 100-step reach
@@ -93,6 +96,7 @@ stages:
     uniform_pool: 1
     disturbance_corners: 0
     retry_gammas: []
+    target_steps: 1
     network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null, corners: null}
   V:
     updates: 20000
@@ -105,6 +109,7 @@ stages:
     uniform_pool: 4
     disturbance_corners: 0
     retry_gammas: [0.95]
+    target_steps: 4
     network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null, corners: null}
   RA:
     updates: 20000
@@ -117,6 +122,7 @@ stages:
     uniform_pool: 4
     disturbance_corners: 0
     retry_gammas: [0.95]
+    target_steps: 4
     network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null, corners: null}
 train:
   log_interval: 100

@@ -6,11 +6,12 @@
 # Measurements: docs/results/double_integrator.md; the asinh critic: docs/ablations.md.
 algo:
   # measured with a fixed budget of updates, before the stop rule (algo.train.stop) was on, with
-  # the slower actors of that time, and on replayed batches only (no fresh states in V and RA)
+  # the slower actors of that time, on replayed batches only (no fresh states in V and RA) and with
+  # one-step targets
   train: {stop: {patience: null}}
   optim: {actor_lr: 3.0e-4, actor_update_interval: 2}
   reach_margin_form: false
   stages:
     H: {updates: 6000}
-    V: {updates: 12000, gamma: 0.95, network: {asinh_scale: 0.01}, uniform_fraction: 0.0}
-    RA: {updates: 5000, gamma: 0.95, uniform_fraction: 0.0}
+    V: {updates: 12000, gamma: 0.95, network: {asinh_scale: 0.01}, uniform_fraction: 0.0, target_steps: 1}
+    RA: {updates: 5000, gamma: 0.95, uniform_fraction: 0.0, target_steps: 1}

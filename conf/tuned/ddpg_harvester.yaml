@@ -4,12 +4,13 @@
 # Measurements: docs/results/harvester.md; the discount and batch-size studies: docs/ablations.md.
 algo:
   # measured with a fixed budget of updates, before the stop rule (algo.train.stop) was on, with
-  # the slower actors of that time, and on replayed batches only (no fresh states in V and RA)
+  # the slower actors of that time, on replayed batches only (no fresh states in V and RA) and with
+  # one-step targets
   train: {stop: {patience: null}}
   optim: {actor_lr: 3.0e-4, actor_update_interval: 2}
   # the widths these results were measured with (the default's are half as wide)
   network: {actor_hidden: [128, 128], critic_hidden: [256, 256, 256]}
   stages:
     H: {updates: 8000, tau: 0.01}
-    V: {updates: 40000, gamma: 0.95, tau: 0.02, batch_size: 2048, uniform_fraction: 0.0}
-    RA: {updates: 10000, gamma: 0.95, tau: 0.02, uniform_fraction: 0.0}
+    V: {updates: 40000, gamma: 0.95, tau: 0.02, batch_size: 2048, uniform_fraction: 0.0, target_steps: 1}
+    RA: {updates: 10000, gamma: 0.95, tau: 0.02, uniform_fraction: 0.0, target_steps: 1}

@@ -5,7 +5,8 @@
 # Measurements: docs/results/vtol.md.
 algo:
   # measured with a fixed budget of updates, before the stop rule (algo.train.stop) was on, with
-  # the slower actors of that time, and on replayed batches only (no fresh states in V and RA)
+  # the slower actors of that time, on replayed batches only (no fresh states in V and RA) and with
+  # one-step targets
   train: {stop: {patience: null}}
   optim: {actor_lr: 3.0e-4, actor_update_interval: 2}
   # the widths these results were measured with (the default's are half as wide)
@@ -13,5 +14,5 @@ algo:
   reach_margin_form: false
   stages:
     H: {updates: 10000, tau: 0.01}
-    V: {updates: 80000, gamma: 0.95, tau: 0.02, uniform_fraction: 0.0}
-    RA: {updates: 6000, gamma: 0.95, tau: 0.02, uniform_fraction: 0.0}
+    V: {updates: 80000, gamma: 0.95, tau: 0.02, uniform_fraction: 0.0, target_steps: 1}
+    RA: {updates: 6000, gamma: 0.95, tau: 0.02, uniform_fraction: 0.0, target_steps: 1}
