@@ -95,7 +95,7 @@ class StageTrainer:
         self.stage_cfg, col = cfg.stages[stage], cfg.collector
         self.total = int(self.stage_cfg.updates)  #: the stage's budget of updates
         #: the stage's discount, then ``retry_gammas``: the ones it goes on at after it stops
-        self.discounts = [stage_gamma(cfg, stage), *map(float, self.stage_cfg.get("retry_gammas") or [])]
+        self.discounts = [stage_gamma(cfg, stage), *map(float, self.stage_cfg.retry_gammas)]
         self.gamma = self.discounts[0]
         #: how many of ``retry_gammas`` it has gone on at, and the update the latest began
         self.retries, self.retry_start = 0, 0
@@ -214,8 +214,7 @@ class StageTrainer:
         best = StageCheckpoint.from_payload(
             load_checkpoint(stage_checkpoint_path(self.run_dir, self.stage, "best"), self.problem, self.stage)
         )
-        self.loss.load_state_dict(best.loss)
-        self.learner.load_optimizers(best.optimizers)
+        self._load_networks(best)
         self.retries += 1
         self._set_gamma()
         self.retry_start = self.updates  # its patience counts from here (patience_start)
@@ -334,14 +333,18 @@ class StageTrainer:
         self.checkpoint().save(path)
         return path
 
+    def _load_networks(self, record: StageCheckpoint) -> None:
+        """The online and target networks and their optimizers' states from ``record``."""
+        self.loss.load_state_dict(record.loss)
+        self.learner.load_optimizers(record.optimizers)
+
     def _buffer_dir(self) -> Path:
         return stage_checkpoint_path(self.run_dir, self.stage, "buffer").with_suffix("")
 
     def _restore(self, payload: dict) -> None:
         check_resumable(payload, self.cfg, self.stage)
         record = StageCheckpoint.from_payload(payload)
-        self.loss.load_state_dict(record.loss)  # the online and target networks
-        self.learner.load_optimizers(record.optimizers)
+        self._load_networks(record)
         self.updates, self.frames, self.train_seconds = record.updates, record.frames, record.train_seconds
         self.best_score, self.done = record.best_score, record.done
         self.last_metrics, self.best_metrics = record.metrics, record.best_metrics
