@@ -100,13 +100,30 @@ class Evaluation(Callback):
         trainer.callbacks.on_evaluate(trainer, metrics)
 
 
+def warmed_up(trainer, min_updates: int, since: int) -> bool:
+    """Whether this evaluation is the first one at or after ``min_updates`` (the stop rule's
+    warm-up) for a record last set at update ``since``: while the learned disturbance is still weak,
+    a score is no bound to beat (an early control policy scores high against it, then fails
+    against the stronger one it meets later), so the first evaluation after the warm-up replaces
+    it."""
+    return since < min_updates <= trainer.updates
+
+
 class BestCheckpoint(Callback):
-    """``<stage>_best.pt`` at each evaluation whose score beats ``trainer.best_score``; at the end,
-    the last state if no evaluation ever scored."""
+    """``<stage>_best.pt`` at each evaluation whose score beats ``trainer.best_score`` (kept at
+    ``trainer.best_at``), and at the first evaluation after the warm-up of ``min_updates`` updates
+    whatever its score (:func:`warmed_up`); at the end, the last state if no evaluation ever
+    scored."""
+
+    def __init__(self, min_updates: int = 0):
+        self.min_updates = int(min_updates)
 
     def on_evaluate(self, trainer, metrics: dict) -> None:
-        if metrics.get("score", -float("inf")) > trainer.best_score:
-            trainer.best_score, trainer.best_metrics = metrics["score"], metrics
+        score = metrics.get("score")
+        if score is None:
+            return
+        if score > trainer.best_score or warmed_up(trainer, self.min_updates, trainer.best_at):
+            trainer.best_score, trainer.best_metrics, trainer.best_at = score, metrics, trainer.updates
             trainer.save("best")
 
     def on_train_end(self, trainer) -> None:
@@ -164,8 +181,9 @@ class Convergence(Callback):
     more than ``tolerance``, or, with a grid, when the set's IoU with the grid's (``*_iou_vs_grid``)
     beats the IoU of its own last improvement so: the score is that IoU times the precision of the
     claims, and the precision can fall for a while as the policies settle behind a set that still
-    grows. After ``patience`` evaluations without either, and ``min_updates`` updates, the stage
-    ends (``trainer.stop_reason = "patience"``); ``patience=None`` runs it to its budget of updates.
+    grows. The first evaluation at or after ``min_updates`` (the warm-up) is an improvement whatever
+    its score (:func:`warmed_up`). After ``patience`` evaluations without one, the stage ends
+    (``trainer.stop_reason = "patience"``); ``patience=None`` runs it to its budget of updates.
     At the end, a stage is converged if it stopped that way, or if its last improvement is at least
     ``patience`` (else 3) evaluations old; one that reached its budget (or its time, ``"time"``)
     still improving gets a warning (``trainer.converged = False``).
@@ -180,6 +198,8 @@ class Convergence(Callback):
         if score is None:
             return
         iou = next((v for k, v in metrics.items() if k.endswith("_iou_vs_grid")), None)
+        if warmed_up(trainer, self.min_updates, trainer.improved_at):  # the warm-up's scores are no bound
+            trainer.reference_score = trainer.reference_iou = -float("inf")
         if score > trainer.reference_score + self.tolerance:
             trainer.reference_score, trainer.improved_at = score, trainer.updates
         if iou is not None and iou > trainer.reference_iou + self.tolerance:
@@ -304,7 +324,7 @@ def stage_callbacks(
                 else []
             ),
             LastCheckpoint(train.checkpoint_interval),
-            BestCheckpoint(),
+            BestCheckpoint(train.stop.min_updates),
             Progress(progress, train.log_interval),
         ]
     )

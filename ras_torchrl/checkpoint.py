@@ -122,6 +122,7 @@ class StageCheckpoint:
     frames: int = 0  #: env steps collected
     train_seconds: float = 0.0
     best_score: float = -float("inf")
+    best_at: int = 0  #: the update the best checkpoint was saved at
     done: bool = False  #: the stage reached its budget
     metrics: dict = dataclasses.field(default_factory=dict)  #: of the latest evaluation
     best_metrics: dict = dataclasses.field(default_factory=dict)  #: of the best evaluation

@@ -130,6 +130,7 @@ class StageTrainer:
         self.callbacks = stage_callbacks(cfg.train, evaluator, logger, progress, time_limit)
         self.updates, self.frames, self.train_seconds = 0, 0, 0.0
         self.best_score, self.done = -float("inf"), False
+        self.best_at = 0  #: the update of the best checkpoint (callbacks.BestCheckpoint)
         #: the stop rule's state (:class:`~ras_torchrl.callbacks.Convergence`)
         self.stop_reason: str | None = None
         self.converged: bool | None = None
@@ -309,6 +310,7 @@ class StageTrainer:
             frames=self.frames,
             train_seconds=self.train_seconds,
             best_score=self.best_score,
+            best_at=self.best_at,
             done=self.done,
             metrics=self.last_metrics,
             best_metrics=self.best_metrics,
@@ -346,7 +348,7 @@ class StageTrainer:
         record = StageCheckpoint.from_payload(payload)
         self._load_networks(record)
         self.updates, self.frames, self.train_seconds = record.updates, record.frames, record.train_seconds
-        self.best_score, self.done = record.best_score, record.done
+        self.best_score, self.best_at, self.done = record.best_score, record.best_at, record.done
         self.last_metrics, self.best_metrics = record.metrics, record.best_metrics
         self.stop_reason, self.converged = record.stop_reason, record.converged
         self.improved_at, self.reference_score = record.improved_at, record.reference_score

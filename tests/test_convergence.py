@@ -76,6 +76,25 @@ def test_no_stop_before_min_updates(tmp_path):
     assert trainer.stop_reason == "patience" and trainer.updates == 48  # improved at 40, then 2 evaluations
 
 
+def test_the_warm_ups_scores_are_no_bound_to_beat(tmp_path):
+    """A control policy can score high against an early, weak learned disturbance: the first
+    evaluation at or after ``min_updates`` replaces the warm-up's best checkpoint and the score the
+    stop rule compares against, whatever its score. Later evaluations compete with it as usual."""
+    # a peak at 4 (0.9), lower after the warm-up (0.3 at 16), improving to 0.6 at 24, then flat
+    scores = [0.9, 0.1, 0.2, 0.3, 0.4, 0.6, 0.6, 0.6, 0.6, 0.6]
+    evaluator, calls = scripted(scores)
+    trainer = StageTrainer(DI, "H", algo(400, patience=2, min_updates=16), tmp_path, evaluator=evaluator)
+    best = trainer.train()
+    assert best["score"] == 0.6 and trainer.best_at == 24
+    assert trainer.stop_reason == "patience" and trainer.updates == 32  # 2 evaluations after 24
+    saved = load_checkpoint(tmp_path / "checkpoints" / "H_best.pt", DI, "H")
+    assert saved["counters"]["updates"] == 24 and saved["best_at"] == 24
+    # without the warm-up, the 0.9 at the 1st evaluation stays the best and stops the stage at 12
+    evaluator, _ = scripted(scores)
+    early = StageTrainer(DI, "H", algo(400, patience=2), tmp_path / "b", evaluator=evaluator)
+    assert early.train()["score"] == 0.9 and early.best_at == 4 and early.updates == 12
+
+
 def test_a_set_that_still_grows_is_not_stopped_while_its_policy_settles(tmp_path):
     """With a grid, the score is the IoU times the precision of the claims. While the precision
     falls behind a set that still grows, the IoU's progress keeps the stage going; once neither

@@ -131,8 +131,9 @@ train:
   # a stage that stops when it is done: after `patience` evaluations whose score beat the score of
   # the last improvement by no more than `tolerance` (with a grid, nor the set's IoU with the
   # grid's the IoU of its last improvement: the precision in the score can fall while the set
-  # grows), and at least `min_updates` updates (early scores swing while the policies settle), it
-  # ends before stages.<S>.updates (the cap).
+  # grows), it ends before stages.<S>.updates (the cap). `min_updates` is a warm-up: no stop before
+  # it, and the first evaluation at or after it replaces the warm-up's best checkpoint and score to
+  # beat whatever its score (a control policy scores high against an early, weak disturbance)
   # null: every stage runs to its cap. Either way metrics.json says why each stage ended
   # (stop_<S>: patience | budget | time) and whether it had converged (converged_<S>: false for a
   # stage that reached its cap still improving in its last `patience` evaluations, or 3), with a

@@ -6,8 +6,8 @@
 algo:
   # measured with a fixed budget of updates, before the stop rule (algo.train.stop) was on, with
   # the slower actors of that time, on replayed batches only (no fresh states in V and RA) and with
-  # one-step targets
-  train: {stop: {patience: null}}
+  # one-step targets, the best checkpoint picked from every evaluation (no warm-up)
+  train: {stop: {patience: null, min_updates: 0}}
   optim: {actor_lr: 3.0e-4, actor_update_interval: 2}
   # the widths these results were measured with (the default's are half as wide)
   network: {actor_hidden: [128, 128], critic_hidden: [256, 256, 256]}
