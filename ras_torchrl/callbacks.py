@@ -102,10 +102,10 @@ class Evaluation(Callback):
 
 def warmed_up(trainer, min_updates: int, since: int) -> bool:
     """Whether this evaluation is the first one at or after ``min_updates`` (the stop rule's
-    warm-up) for a record last set at update ``since``: while the learned disturbance is still weak,
-    a score is no bound to beat (an early control policy scores high against it, then fails
-    against the stronger one it meets later), so the first evaluation after the warm-up replaces
-    it."""
+    warm-up) for a record last set at update ``since``. A checkpoint from the warm-up has played
+    little of the game: its score against the learned disturbance says little of how it holds
+    against a stronger one, so it is no bound to beat, and the first evaluation after the warm-up
+    replaces it."""
     return since < min_updates <= trainer.updates
 
 

@@ -133,7 +133,8 @@ train:
   # grid's the IoU of its last improvement: the precision in the score can fall while the set
   # grows), it ends before stages.<S>.updates (the cap). `min_updates` is a warm-up: no stop before
   # it, and the first evaluation at or after it replaces the warm-up's best checkpoint and score to
-  # beat whatever its score (a control policy scores high against an early, weak disturbance)
+  # beat whatever its score (an early checkpoint's score against the learned disturbance says
+  # little of how it holds against a stronger one)
   # null: every stage runs to its cap. Either way metrics.json says why each stage ended
   # (stop_<S>: patience | budget | time) and whether it had converged (converged_<S>: false for a
   # stage that reached its cap still improving in its last `patience` evaluations, or 3), with a
