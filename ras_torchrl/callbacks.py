@@ -128,7 +128,7 @@ class BestCheckpoint(Callback):
 
     def on_train_end(self, trainer) -> None:
         if not stage_checkpoint_path(trainer.run_dir, trainer.stage, "best").is_file():
-            trainer.best_metrics = trainer.last_metrics
+            trainer.best_metrics, trainer.best_at = trainer.last_metrics, trainer.updates
             trainer.save("best")
 
 

@@ -222,6 +222,7 @@ class Pipeline:
                 f"discounts_{stage}": trainer.discounts[: trainer.retries + 1],  # the ones it ran at, in turn
                 f"train_seconds_{stage}": trainer.train_seconds,
                 f"updates_{stage}": trainer.updates,
+                f"best_at_{stage}": trainer.best_at,  # the update its best checkpoint is from
                 f"stop_{stage}": trainer.stop_reason,
                 f"converged_{stage}": trainer.converged,
                 f"frames_{stage}": trainer.frames,

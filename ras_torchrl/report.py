@@ -191,6 +191,8 @@ def stage_stop_lines(metrics: dict) -> list[str]:
             lines.append(
                 f"- stage {s}: stopped at update {n}, at its {seconds:.0f} s of `budget.minutes`; {state}."
             )
+        if metrics.get(f"best_at_{s}") is not None:
+            lines.append(f"  Its best checkpoint, the one used, is from update {metrics[f'best_at_{s}']}.")
         ran = metrics.get(f"discounts_{s}") or []
         if len(ran) > 1:
             lines.append(

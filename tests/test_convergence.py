@@ -189,6 +189,7 @@ def test_the_report_says_why_each_stage_stopped_and_at_which_discounts():
             "updates_V": 11000,
             "discounts_V": [0.98, 0.95],
             "gamma_V": 0.95,
+            "best_at_V": 9000,
             "stop_RA": "patience",
             "updates_RA": 9000,
             "discounts_RA": [0.98],
@@ -197,5 +198,6 @@ def test_the_report_says_why_each_stage_stopped_and_at_which_discounts():
     )
     text = "\n".join(lines)
     assert "stage H: **not converged**" in text and "stage V: stopped at update 11000" in text
+    assert "Its best checkpoint, the one used, is from update 9000" in text
     assert "It ran at gamma 0.98, then 0.95" in text and "the best was trained at gamma 0.95" in text
     assert text.count("It ran at") == 1  # stage RA ran at its first discount only

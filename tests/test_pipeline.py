@@ -90,6 +90,8 @@ def test_stage_all_writes_checkpoints_metrics_and_grid_values(tmp_path):
             )
             assert set(ckpt["networks"]) and ckpt["network_config"]["critic"] == "value"
             assert ckpt["gamma"] == (0.99 if stage == "V" else 0.95)  # per-stage discount
+        best = load_checkpoint(tmp_path / "checkpoints" / f"{stage}_best.pt", "double_integrator", stage)
+        assert metrics[f"best_at_{stage}"] == best["best_at"] == best["counters"]["updates"]
     values = np.load(tmp_path / "values.npz")
     assert values["H"].shape == values["V"].shape == (41, 41)
     in_target = np.abs(values["axis_0"])[:, None] < 1
