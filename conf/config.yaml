@@ -80,9 +80,11 @@ eval:
     final_steps: 1     # the last states whose g enters the robustness (1: the protocol's RAS task)
     batch: 3072        # trajectories per forward/backward pass (bounds the memory)
   plot_counterexamples: 16  # strongest-adversary counterexamples re-rolled and plotted in report.md
-  # set quality during training (picks the best checkpoint): rollouts when there is no grid
+  # set quality during training (picks the best checkpoint and ends a stage, algo.train.stop):
+  # rollouts of the stage's policy from this many starts, over train_steps steps (null: eval.steps,
+  # the horizon Claims 2 and 3 judge; a shorter one counts a reach slower than it as a failure)
   train_states: 1000
-  train_steps: 200
+  train_steps: null
   # 2-D and 3-D problems: compare with the tabular sets (IoU) on the grid of eval.grid
   # (= algo/tabular.yaml; 3-D problems use eval.grid.three_d)
   grid_reference: true

@@ -213,7 +213,7 @@ class EvalConfig:
     gradient: GradientSettings = MISSING
     plot_counterexamples: int = MISSING
     train_states: int = MISSING
-    train_steps: int = MISSING
+    train_steps: int | None = MISSING
     grid_reference: bool = MISSING
     policy_gap: int = MISSING
 

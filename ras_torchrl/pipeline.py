@@ -178,6 +178,23 @@ class Pipeline:
         write_json(self.metrics_path, self.metrics)
 
     # ----------------------------------------------------------------- stages
+    def set_evaluator(self, stage: str, h_nets=None) -> SetEvaluator:
+        """The training score of ``stage`` (its best checkpoint and stop rule): rollouts of
+        ``eval.train_steps`` steps, or of the evaluation's own horizon ``eval.steps`` where that is
+        null, so that a reach the evaluation counts is not a failure while training."""
+        ev = self.cfg.eval
+        steps = ev.steps if ev.train_steps is None else ev.train_steps
+        return SetEvaluator(
+            self.problem,
+            stage,
+            self.cfg.algo.hg_threshold,
+            self.reference(),
+            h_nets,
+            n_states=ev.train_states,
+            steps=steps,
+            seed=self.cfg.seed,
+        )
+
     def train_stage(self, stage: str, logger, time_limit: float | None = None) -> None:
         """Train ``stage`` (for at most ``time_limit`` seconds, :mod:`ras_torchrl.budget`)."""
         h_nets = h_value = None
@@ -188,16 +205,7 @@ class Pipeline:
             h_value = h_nets.value()
             provenance = {"h_checkpoint": h_ckpt["path"]}
         algo = self.cfg.algo
-        evaluator = SetEvaluator(
-            self.problem,
-            stage,
-            algo.hg_threshold,
-            self.reference(),
-            h_nets,
-            n_states=self.cfg.eval.train_states,
-            steps=self.cfg.eval.train_steps,
-            seed=self.cfg.seed,
-        )
+        evaluator = self.set_evaluator(stage, h_nets)
         trainer = StageTrainer(
             self.problem,
             stage,

@@ -16,7 +16,7 @@ from cli import TINY_NETS
 from cli import run_cli as run
 from tensordict.nn import TensorDictModule
 
-from envs import get_problem
+from envs import get_problem, problem_from_config
 from envs.torchrl_env import make_torchrl_env
 from ras_torchrl.checkpoint import load_checkpoint, save_checkpoint, stage_checkpoint_path
 from ras_torchrl.networks import CONTROL_ACTION, CONTROL_OBS
@@ -576,3 +576,20 @@ def test_a_run_directory_is_never_trained_over(tmp_path):
     proc = run([*TINY, "stage=H", "resume=true", f"hydra.run.dir={tmp_path / 'new'}"])
     assert "holds no checkpoints: this is a new run" in proc.stdout + proc.stderr
     assert (tmp_path / "new" / "checkpoints" / "H_best.pt").is_file()
+
+
+def test_the_training_score_rolls_out_over_the_evaluations_horizon(tmp_path):
+    """``eval.train_steps: null`` (the default) scores a stage on rollouts of ``eval.steps``, the
+    horizon Claims 2 and 3 judge: a reach the evaluation counts is no failure while training. The
+    paper problems' tuned files keep the 200 steps their figures were measured with."""
+    from ras_torchrl.pipeline import Pipeline
+
+    base = ["stage=H", "eval.grid_reference=false", "eval.steps=321"]
+    cfg = compose([*base, "env=custom", "env.problem=examples.dubins_wind:DubinsWind"])
+    assert cfg.eval.train_steps is None
+    pipeline = Pipeline(cfg, problem_from_config(cfg.env.name, cfg.env.problem, {}), tmp_path / "custom")
+    assert pipeline.set_evaluator("H").steps == 321
+    cfg = compose([*base, "env=harvester"])
+    assert Pipeline(cfg, get_problem("harvester"), tmp_path / "harvester").set_evaluator("H").steps == 200
+    cfg = compose([*base, "env=harvester", "eval.train_steps=null"])
+    assert Pipeline(cfg, get_problem("harvester"), tmp_path / "h2").set_evaluator("H").steps == 321

@@ -15,3 +15,5 @@ algo:
     H: {updates: 6000}
     V: {updates: 12000, gamma: 0.95, network: {asinh_scale: 0.01}, uniform_fraction: 0.0, target_steps: 1}
     RA: {updates: 5000, gamma: 0.95, uniform_fraction: 0.0, target_steps: 1}
+# and with training scores from rollouts of 200 steps (the default: eval.steps)
+eval: {train_steps: 200}

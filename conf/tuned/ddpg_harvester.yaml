@@ -14,3 +14,5 @@ algo:
     H: {updates: 8000, tau: 0.01}
     V: {updates: 40000, gamma: 0.95, tau: 0.02, batch_size: 2048, uniform_fraction: 0.0, target_steps: 1}
     RA: {updates: 10000, gamma: 0.95, tau: 0.02, uniform_fraction: 0.0, target_steps: 1}
+# and with training scores from rollouts of 200 steps (the default: eval.steps)
+eval: {train_steps: 200}

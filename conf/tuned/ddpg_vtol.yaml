@@ -16,3 +16,5 @@ algo:
     H: {updates: 10000, tau: 0.01}
     V: {updates: 80000, gamma: 0.95, tau: 0.02, uniform_fraction: 0.0, target_steps: 1}
     RA: {updates: 6000, gamma: 0.95, tau: 0.02, uniform_fraction: 0.0, target_steps: 1}
+# and with training scores from rollouts of 200 steps (the default: eval.steps)
+eval: {train_steps: 200}
