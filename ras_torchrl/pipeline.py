@@ -32,7 +32,7 @@ from .export import export_policy
 from .figures import learned_sets_figure, tubes_figure
 from .logger import make_logger
 from .policy import SwitchingPolicy
-from .report import write_report
+from .report import precision_warning, write_report
 from .stages import STAGES
 from .trainer import StageTrainer, check_resumable
 from .verification.best_response import BestResponseSettings
@@ -289,6 +289,8 @@ class Pipeline:
             # the claims first: a failure in the figures below loses none of the evaluation
             self.save_metrics({**claims, "eval_sources": sources})  # the checkpoints evaluated
             log.info("claims: %s", claims)
+            if warning := precision_warning(claims):
+                log.warning('eval: %s (report.md, "Where it fails")', warning)
             self.policy_or_value(pi_ras, deadline)
             if self.reference() is not None:
                 start = time.perf_counter()

@@ -46,6 +46,9 @@ GRID_COLUMNS = (
     ("outside both sets, pi_RAS succeeds", "grid_outside_success"),
 )
 POLICY_NAMES = {"ras": "pi_RAS", "ra": "RA policy"}
+#: below this success of ``pi_RAS`` from its own set's starts, under the learned disturbance it was
+#: trained against (Claim 3's protocol), the report and the log warn that the set is not to be trusted
+TRUSTED_SUCCESS = 0.95
 
 
 def fmt(value) -> str:
@@ -229,6 +232,19 @@ def falsifier_figure(metrics: dict, path: Path) -> bool:
     return save_curves(fig, ax, "search step (Adam)", "starts falsified", path)
 
 
+def precision_warning(metrics: dict) -> str | None:
+    """A warning when ``pi_RAS`` fails from more of its learned set's starts than
+    :data:`TRUSTED_SUCCESS` allows, under the learned disturbance; ``None`` otherwise."""
+    rate = metrics.get("ras_success_rate")
+    if rate is None or rate >= TRUSTED_SUCCESS:
+        return None
+    return (
+        f"pi_RAS fails from {1 - rate:.3f} of the starts inside its own learned RAS set, under the "
+        f"learned disturbance it was trained against (success {rate:.3f} < {TRUSTED_SUCCESS}): the set "
+        "claims starts its policy does not do the task from, so it is not to be trusted as it is"
+    )
+
+
 def baseline_lines(metrics: dict) -> list[str]:
     """Whether ``pi_RAS`` is ever worse than the RA policy from the starts its set claims."""
     worse = metrics.get("ras_fails_where_ra_succeeds_strongest")
@@ -329,6 +345,8 @@ def write_report(run_dir, problem: Problem, cfg, metrics: dict, counterexamples:
         table(["adversary", *(h for h, _ in COLUMNS), "seconds"], adversary_rows(metrics, COLUMNS)),
         "",
     ]
+    warning = precision_warning(metrics)
+    out += [f'**Warning: {warning}** (the failures: "Where it fails").', ""] if warning else []
     out += baseline_lines(metrics) + falsifier_lines(metrics, run_dir)
     if "grid_overclaim_share" in metrics:
         out += [

@@ -216,8 +216,17 @@ def test_report_has_the_adversary_table_curves_and_counterexamples(tmp_path):
     text = write_report(tmp_path, DI, cfg, metrics, torch.load(tmp_path / "counterexamples.pt")).read_text()
     assert "| strongest | 0.900 | 0.800 |" in text and "| gradient |" in text
     assert "curves.png" in text and "counterexamples.png" in text and "0.250 of the starts" in text
+    # pi_RAS succeeds from 0.8 of its own set's starts: below TRUSTED_SUCCESS, the report warns
+    assert "**Warning: pi_RAS fails from 0.200 of the starts inside its own learned RAS set" in text
     for png in ("curves.png", "counterexamples.png"):
         assert (tmp_path / png).stat().st_size > 5_000
+
+
+def test_the_precision_warning_appears_below_the_trusted_success_only():
+    from ras_torchrl.report import TRUSTED_SUCCESS, precision_warning
+
+    assert precision_warning({}) is None and precision_warning({"ras_success_rate": TRUSTED_SUCCESS}) is None
+    assert "0.343 of the starts" in precision_warning({"ras_success_rate": 0.657})
 
 
 class GridRA(nn.Module):
