@@ -297,3 +297,30 @@ def test_cli_stage_all_on_the_3d_example_with_the_grid_reference(tmp_path):
     assert (tmp_path / "sets.png").is_file() and (tmp_path / "report.md").is_file()
     cfg = OmegaConf.load(tmp_path / "config.yaml")
     assert list(cfg.env.slice.point) == [0.0, 0.0, 0.0]  # the null slice point became the box centre
+
+
+def test_the_held_out_examples_are_what_their_docstrings_say():
+    """examples/shear_current.py and examples/pendulum_wall.py (the problems nobody tuned for):
+    valid problems whose grid solutions have the features that make them tests of the default."""
+    import math
+
+    from examples.pendulum_wall import PendulumWall
+    from examples.shear_current import ShearCurrent
+    from ras_torchrl.tabular.policies import value_at
+    from ras_torchrl.tabular.solver import solve
+
+    boat, pendulum = ShearCurrent(), PendulumWall()
+    for problem in (boat, pendulum):
+        envs.validate_problem(problem)
+    grid = solve(boat, resolution=81, control_points=3, disturbance_points=2, with_ra=False)
+    v = grid.volumes()
+    # the whole target is viable, and the RAS set is most of the safe set
+    assert abs(v["as_volume"] - v["target_volume"]) < 0.05 * v["target_volume"]
+    assert 0.6 * v["safe_volume"] < v["ras_volume"] < v["safe_volume"]
+    # the far side is in the RAS set but slow: its value is that of a reach after over 100 steps
+    far = torch.tensor([[-2.8, 0.5]])
+    assert 0 < float(value_at(grid, "V", far)) < 0.95**100 * boat.target_radius
+    grid = solve(pendulum, resolution=101, control_points=7, disturbance_points=3, with_ra=False)
+    hanging = torch.tensor([[math.pi - 0.01, 0.0]])
+    assert float(value_at(grid, "V", hanging)) > 0  # it swings up from rest, hanging down
+    assert 0 < grid.volumes()["as_volume"] < grid.volumes()["target_volume"]
