@@ -155,6 +155,7 @@ class TabularConfig:
     gamma: float = MISSING
     tolerance: float = MISSING
     max_iterations: int = MISSING
+    set_patience: int = MISSING
     device: str = MISSING
     clbf: bool = MISSING
     trajectory_start: list[float] | None = MISSING

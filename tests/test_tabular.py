@@ -195,3 +195,21 @@ def test_a_saved_grid_solution_is_reused_only_for_the_same_problem_and_settings(
     path.write_bytes(b"not a solution")  # unreadable: a warning, and solved again
     solver.solve_from_config(p, cfg, cache=path, gamma=0.95)
     assert len(solves) == 5
+
+
+def test_value_iteration_runs_until_the_set_stops_growing():
+    """A slow reach is worth ``gamma^t g``, below the tolerance after about 130 steps at gamma
+    0.95: on the boat (examples/shear_current.py, reaches of 115-160 steps) the tolerance alone
+    stops V while its set still grows. With ``set_patience`` the set is about the one a discount
+    that keeps those values large (0.995) gives; the sets do not depend on the discount."""
+    from examples.shear_current import ShearCurrent
+
+    boat = ShearCurrent()
+    kw = dict(resolution=81, control_points=3, disturbance_points=2, with_ra=False, tolerance=1e-4)
+    truncated = solve(boat, gamma=0.95, **kw).volumes()["ras_volume"]
+    settled = solve(boat, gamma=0.95, set_patience=10, **kw)
+    reference = solve(boat, **{**kw, "tolerance": 1e-7}, gamma=0.995, set_patience=10).volumes()["ras_volume"]
+    assert truncated < 0.9 * reference
+    # within the grid's own error: interpolation between nodes erodes slow reaches more at 0.95
+    assert 0.95 * reference < settled.volumes()["ras_volume"] <= 1.01 * reference
+    assert settled.convergence["V"].converged

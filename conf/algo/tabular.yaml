@@ -15,6 +15,9 @@ three_d:
   disturbance_points: 2
 gamma: 0.95              # discount of H, V and V_RA
 tolerance: 1.0e-4        # stop when max |W_k - W_{k-1}| <= tolerance (per stage)
+# ... and no node's sign has changed for this many iterations: a reach after t steps is worth
+# gamma^t g, below the tolerance after about 130 steps at gamma 0.95, while the set still grows
+set_patience: 10
 max_iterations: 2000     # per stage
 device: cpu              # cpu or cuda
 clbf: true               # compute the CLBF baseline (double integrator only)

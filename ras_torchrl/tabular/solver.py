@@ -38,28 +38,40 @@ class Convergence:
 
 
 def value_iteration(
-    game: GridGame, rule: TargetRule, tolerance: float, max_iterations: int, progress: bool = False
+    game: GridGame,
+    rule: TargetRule,
+    tolerance: float,
+    max_iterations: int,
+    progress: bool = False,
+    set_patience: int = 0,
 ) -> tuple[torch.Tensor, Convergence]:
-    """Iterate ``rule``'s backup from its start until ``max |W_k - W_{k-1}| <= tolerance``."""
-    if tolerance <= 0 or max_iterations < 1:
-        raise ValueError(f"need tolerance > 0 and max_iterations >= 1, got {tolerance}, {max_iterations}")
+    """Iterate ``rule``'s backup from its start until ``max |W_k - W_{k-1}| <= tolerance`` and
+    no node's sign has changed for ``set_patience`` iterations: a reach after ``t`` steps is worth
+    ``gamma^t g``, which falls below any tolerance while the set ``{W > 0}`` still grows."""
+    if tolerance <= 0 or max_iterations < 1 or set_patience < 0:
+        raise ValueError(
+            "need tolerance > 0, max_iterations >= 1 and set_patience >= 0, got "
+            f"{tolerance}, {max_iterations}, {set_patience}"
+        )
     start = time.perf_counter()
     cap_next = game.successor_cap(rule.cap_fn)
     values = rule.initial()
-    residual = float("inf")
+    residual, settled = float("inf"), 0  # settled: iterations in a row without a sign change
     bar = progress_bar(
         progress, iterable=range(1, max_iterations + 1), desc=f"value iteration {rule.name}", leave=False
     )
     for k in bar:
         new = backup(game, rule, values, cap_next)
         residual = float((new - values).abs().max())
+        settled = settled + 1 if torch.equal(new > 0, values > 0) else 0
         values = new
         if k % 10 == 0:
             bar.set_postfix(residual=f"{residual:.1e}")
-        if residual <= tolerance:
+        if residual <= tolerance and settled >= set_patience:
             break
     bar.close()
-    return values, Convergence(k, residual, residual <= tolerance, time.perf_counter() - start)
+    converged = residual <= tolerance and settled >= set_patience
+    return values, Convergence(k, residual, converged, time.perf_counter() - start)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -120,6 +132,7 @@ def solve(
     gamma: float = 0.95,
     tolerance: float = 1e-5,
     max_iterations: int = 2000,
+    set_patience: int = 0,
     with_ra: bool = True,
     reach_scale: float = 1.0,
     device="cpu",
@@ -129,6 +142,8 @@ def solve(
     """Solve stage H, then H_g, stage V and (``with_ra``) the RA baseline on a grid.
 
     ``control_points`` / ``disturbance_points``: values per action dimension, box corners included.
+    ``set_patience``: iterations without a sign change that convergence also needs
+    (:func:`value_iteration`).
     ``reach_scale``: factor on the positive part of V's and V_RA's reach terms (``scale_reach``;
     the sets do not depend on it, the values above 0 do).
     """
@@ -157,7 +172,12 @@ def solve(
 
     conv = {}
     h_margin, conv["H"] = value_iteration(
-        game, rule("H", torch.minimum(g, l), problem.gbar, None, True), tolerance, max_iterations, progress
+        game,
+        rule("H", torch.minimum(g, l), problem.gbar, None, True),
+        tolerance,
+        max_iterations,
+        progress,
+        set_patience,
     )
     H = torch.clamp(h_margin, max=0)
     H_g = torch.where(h_margin > 0, g, H)
@@ -167,6 +187,7 @@ def solve(
         tolerance,
         max_iterations,
         progress,
+        set_patience,
     )
     V_RA = None
     if with_ra:
@@ -176,6 +197,7 @@ def solve(
             tolerance,
             max_iterations,
             progress,
+            set_patience,
         )
     return TabularSolution(
         problem, grid, controls, disturbances, gamma, h_margin, H, H_g, V, V_RA, conv, setup
@@ -200,6 +222,7 @@ def solve_from_config(problem, cfg, cache: str | Path | None = None, **overrides
         "gamma",
         "tolerance",
         "max_iterations",
+        "set_patience",
         "device",
     )
     settings = {k: cfg[k] for k in keys}
