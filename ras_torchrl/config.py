@@ -87,6 +87,7 @@ class OptimConfig:
     actor_lr: float = MISSING
     actor_update_interval: int = MISSING
     max_grad_norm: float | None = MISSING
+    saturation_bound: float | None = MISSING
 
 
 @dataclass
@@ -403,6 +404,9 @@ def validate_ddpg(algo: DictConfig) -> None:
         )
     if not algo.reach_scale > 0:
         raise ValueError(f"algo.reach_scale must be > 0, got {algo.reach_scale}")
+    bound = algo.optim.saturation_bound
+    if bound is not None and not bound > 0:
+        raise ValueError(f"algo.optim.saturation_bound must be > 0 or null, got {bound}")
     stop = algo.train.stop
     _at_least({"algo.train.stop.patience": stop.patience}, 1)
     _at_least({f"algo.train.stop.{k}": stop[k] for k in ("tolerance", "min_updates")}, 0)

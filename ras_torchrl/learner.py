@@ -81,6 +81,7 @@ def make_loss(
         corners=nets.config["corners"],
         disturbance_corners=int(cfg.stages[stage].disturbance_corners),
         target_steps=target_steps(cfg, stage),
+        saturation_bound=cfg.optim.saturation_bound,
     )
 
 

@@ -38,7 +38,7 @@ from torchrl.objectives.utils import distance_loss, hold_out_net
 from envs import Problem
 
 from .data import H_VALUE
-from .networks import box_corners, candidate_game, combine_members
+from .networks import box_corners, candidate_game, combine_members, saturation_penalty
 from .targets import TargetRule, bellman_target
 
 LOSS_FUNCTIONS = ("l2", "l1", "smooth_l1")
@@ -119,6 +119,7 @@ class MaxMinDDPGLoss(LossModule):
         corners: int = 0,
         disturbance_corners: int = 0,
         target_steps: int = 1,
+        saturation_bound: float | None = None,
     ):
         super().__init__()  # the arguments were checked with the config (ras_torchrl.config)
         self.convert_to_functional(control_actor, "control_actor", create_target_params=True)
@@ -131,6 +132,8 @@ class MaxMinDDPGLoss(LossModule):
         self.register_buffer("gamma", torch.tensor(float(gamma)), persistent=False)
         self.loss_function = loss_function
         self.target_steps = int(target_steps)
+        #: the actors' pre-activations are held within this bound (``saturation_penalty``); None: free
+        self.saturation_bound = saturation_bound
         #: candidate actions (critic="value"): the corners of each box with at most ``corners`` of
         #: them, besides the target actors' actions (buffers: they move with the loss's device)
         self.register_buffer(
@@ -281,11 +284,16 @@ class MaxMinDDPGLoss(LossModule):
         head = lambda nxt: combine_members(self.critic.module.heads(nxt)[..., 0])  # noqa: E731
         with hold_out_net(self.critic):  # the critic is a fixed landscape for the actors
             if not (self.critic_type == "value" and len(self.disturbance_corners)):
-                return -combine_members(self._critic_heads(x, u, reverse_gradient(d))[..., 0]).mean()
-            descent = combine_members(self._critic_heads(x, u.detach(), reverse_gradient(d))[..., 0])
-            empty = self.control_corners[:0]
-            _, w = candidate_game(self.problem, head, x, u, d.detach(), empty, self.disturbance_corners)
-            return -(w[0].amin(0) + descent).mean()
+                loss = -combine_members(self._critic_heads(x, u, reverse_gradient(d))[..., 0]).mean()
+            else:
+                descent = combine_members(self._critic_heads(x, u.detach(), reverse_gradient(d))[..., 0])
+                empty = self.control_corners[:0]
+                _, w = candidate_game(self.problem, head, x, u, d.detach(), empty, self.disturbance_corners)
+                loss = -(w[0].amin(0) + descent).mean()
+        if self.saturation_bound is not None:
+            for actor in (self.control_actor, self.disturbance_actor):
+                loss = loss + saturation_penalty(actor.module.preactivation(x), self.saturation_bound).mean()
+        return loss
 
     def forward(self, td: TensorDictBase) -> TensorDict:
         loss_value, info = self.loss_value(td)

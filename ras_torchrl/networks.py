@@ -117,8 +117,19 @@ class Actor(nn.Module):
         self.scale = BoxScale(low, high)
         self.net = mlp(self.features.out_features, low.numel(), hidden, activation)
 
+    def preactivation(self, x: torch.Tensor) -> torch.Tensor:
+        """The action before the tanh, in the unit box's coordinates."""
+        return self.net(self.features(x))
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.scale.from_unit(torch.tanh(self.net(self.features(x))))
+        return self.scale.from_unit(torch.tanh(self.preactivation(x)))
+
+
+def saturation_penalty(z: torch.Tensor, bound: float) -> torch.Tensor:
+    """``sum_i relu(|z_i| - bound)^2`` per row of pre-activations ``z`` (``algo.optim.saturation_bound``):
+    a tanh actor whose pre-activation runs far past the box's edge has no gradient left (``tanh'(20)``
+    is ``1e-17``, below the optimiser's epsilon), and stays at that corner whatever the critic says."""
+    return torch.relu(z.abs() - bound).square().sum(-1)
 
 
 def constant_output(net: nn.Sequential, *values: float) -> nn.Sequential:

@@ -586,3 +586,37 @@ def test_corner_candidates_give_the_targets_max_min_and_the_policy_its_winner():
     plain.load_state_dict(nets.state_dict())
     with torch.no_grad():
         torch.testing.assert_close(plain.control_policy(x), nets.control.module(x))
+
+
+@pytest.mark.parametrize("bound", [None, 4.0])
+def test_a_saturated_actor_recovers_only_with_the_saturation_bound(bound):
+    """A control actor whose pre-activation is far past the box's edge has no gradient (tanh'(20)
+    is 1e-17): without ``algo.optim.saturation_bound`` it stays at that corner whatever the critic
+    says; with it, the penalty pulls the pre-activation back to where the critic's slope moves it."""
+    torch.manual_seed(0)
+    p = get_problem("double_integrator")
+    nets = StageNetworks(p, {"critic": "value", **NET})
+    nn.init.normal_(nets.critic.module.net[-1].weight)  # a critic with a slope
+    actor = nets.control.module
+    nn.init.zeros_(actor.net[-1].weight)
+    nn.init.constant_(actor.net[-1].bias, 20.0)  # every state at the upper corner, saturated
+    loss = MaxMinDDPGLoss(
+        nets.control, nets.disturbance, nets.critic, TargetRule("H"), p, "value", 0.95, saturation_bound=bound
+    )
+    x = p.sample(512, generator=torch.Generator().manual_seed(2))
+    td = batch(p, x)
+    with torch.no_grad():
+        u0 = nets.control_policy(x)
+    opt = torch.optim.Adam(nets.control.parameters(), lr=1e-2)
+    for _ in range(300):
+        opt.zero_grad()
+        loss.loss_actor(td).backward()
+        opt.step()
+    with torch.no_grad():
+        u1 = nets.control_policy(x)
+        moved = (u1 - u0).abs().max().item()
+        if bound is None:
+            assert moved < 1e-6  # stuck at the corner
+        else:
+            assert actor.preactivation(x).abs().max() < bound + 1.0
+            assert moved > 0.02 * float(p.control_high[0])  # off the corner: the gradient lives again

@@ -50,6 +50,11 @@ optim:
   actor_lr: 1.0e-3
   actor_update_interval: 1   # actor step every N critic steps
   max_grad_norm: 10.0        # null disables clipping
+  # the actors' pre-tanh outputs are pulled back within this bound (a squared penalty beyond it,
+  # in the unit box; tanh(4) = 0.9993 of the box's half-width): past it the tanh leaves no gradient,
+  # and an actor stuck at a wrong corner stays there (docs/ablations.md, "Two problems nobody tuned
+  # for"). null: no bound, as in the paper
+  saturation_bound: 4.0
 collector:
   num_envs: 256
   frames_per_batch: 1024     # env steps per collector batch
