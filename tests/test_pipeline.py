@@ -16,7 +16,7 @@ from cli import TINY_NETS
 from cli import run_cli as run
 from tensordict.nn import TensorDictModule
 
-from envs import get_problem, problem_from_config
+from envs import get_problem
 from envs.torchrl_env import make_torchrl_env
 from ras_torchrl.checkpoint import load_checkpoint, save_checkpoint, stage_checkpoint_path
 from ras_torchrl.networks import CONTROL_ACTION, CONTROL_OBS
@@ -587,7 +587,9 @@ def test_the_training_score_rolls_out_over_the_evaluations_horizon(tmp_path):
     base = ["stage=H", "eval.grid_reference=false", "eval.steps=321"]
     cfg = compose([*base, "env=custom", "env.problem=examples.dubins_wind:DubinsWind"])
     assert cfg.eval.train_steps is None
-    pipeline = Pipeline(cfg, problem_from_config(cfg.env.name, cfg.env.problem, {}), tmp_path / "custom")
+    from examples.dubins_wind import DubinsWind  # an instance: no registration left behind
+
+    pipeline = Pipeline(cfg, DubinsWind(), tmp_path / "custom")
     assert pipeline.set_evaluator("H").steps == 321
     cfg = compose([*base, "env=harvester"])
     assert Pipeline(cfg, get_problem("harvester"), tmp_path / "harvester").set_evaluator("H").steps == 200
