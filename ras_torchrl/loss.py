@@ -279,7 +279,9 @@ class MaxMinDDPGLoss(LossModule):
         ``min_d W(f(x, pi_u(x), d))`` over ``pi_d``'s action and the corners, and ``pi_d`` descends
         ``W`` at ``pi_u``'s action."""
         x = td.get(self.tensor_keys.observation).detach()
-        u, d = self._act(x, "control"), self._act(x, "disturbance")
+        actors = (self.control_actor.module, self.disturbance_actor.module)
+        z = [actor.preactivation(x) for actor in actors]  # once: the actions and their bound
+        u, d = (actor.squash(zi) for actor, zi in zip(actors, z))
         # the actors' head: the first (a two-head critic's plain value; the only one otherwise)
         head = lambda nxt: combine_members(self.critic.module.heads(nxt)[..., 0])  # noqa: E731
         with hold_out_net(self.critic):  # the critic is a fixed landscape for the actors
@@ -291,8 +293,7 @@ class MaxMinDDPGLoss(LossModule):
                 _, w = candidate_game(self.problem, head, x, u, d.detach(), empty, self.disturbance_corners)
                 loss = -(w[0].amin(0) + descent).mean()
         if self.saturation_bound is not None:
-            for actor in (self.control_actor, self.disturbance_actor):
-                loss = loss + saturation_penalty(actor.module.preactivation(x), self.saturation_bound).mean()
+            loss = loss + sum(saturation_penalty(zi, self.saturation_bound).mean() for zi in z)
         return loss
 
     def forward(self, td: TensorDictBase) -> TensorDict:

@@ -121,8 +121,12 @@ class Actor(nn.Module):
         """The action before the tanh, in the unit box's coordinates."""
         return self.net(self.features(x))
 
+    def squash(self, z: torch.Tensor) -> torch.Tensor:
+        """The action in the box of a pre-activation ``z``."""
+        return self.scale.from_unit(torch.tanh(z))
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.scale.from_unit(torch.tanh(self.preactivation(x)))
+        return self.squash(self.preactivation(x))
 
 
 def saturation_penalty(z: torch.Tensor, bound: float) -> torch.Tensor:
