@@ -582,13 +582,12 @@ def test_the_training_score_rolls_out_over_the_evaluations_horizon(tmp_path):
     """``eval.train_steps: null`` (the default) scores a stage on rollouts of ``eval.steps``, the
     horizon Claims 2 and 3 judge: a reach the evaluation counts is no failure while training. The
     paper problems' tuned files keep the 200 steps their figures were measured with."""
+    from examples.dubins_wind import DubinsWind  # an instance: no registration left behind
     from ras_torchrl.pipeline import Pipeline
 
     base = ["stage=H", "eval.grid_reference=false", "eval.steps=321"]
     cfg = compose([*base, "env=custom", "env.problem=examples.dubins_wind:DubinsWind"])
     assert cfg.eval.train_steps is None
-    from examples.dubins_wind import DubinsWind  # an instance: no registration left behind
-
     pipeline = Pipeline(cfg, DubinsWind(), tmp_path / "custom")
     assert pipeline.set_evaluator("H").steps == 321
     cfg = compose([*base, "env=harvester"])

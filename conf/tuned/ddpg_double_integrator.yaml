@@ -6,8 +6,9 @@
 # Measurements: docs/results/double_integrator.md; the asinh critic: docs/ablations.md.
 algo:
   # measured with a fixed budget of updates, before the stop rule (algo.train.stop) was on, with
-  # the slower actors of that time (no saturation bound), on replayed batches only (no fresh states in V and RA) and with
-  # one-step targets, the best checkpoint picked from every evaluation (no warm-up)
+  # the slower actors of that time (no saturation bound), on replayed batches only (no fresh
+  # states in V and RA) and with one-step targets, the best checkpoint picked from every
+  # evaluation (no warm-up)
   train: {stop: {patience: null, min_updates: 0}}
   optim: {actor_lr: 3.0e-4, actor_update_interval: 2, saturation_bound: null}
   reach_margin_form: false
