@@ -38,7 +38,7 @@ from torchrl.objectives.utils import distance_loss, hold_out_net
 from envs import Problem
 
 from .data import H_VALUE
-from .networks import box_corners, candidate_game, combine_members, saturation_penalty
+from .networks import Actor, box_corners, candidate_game, combine_members, saturation_penalty
 from .targets import TargetRule, bellman_target
 
 LOSS_FUNCTIONS = ("l2", "l1", "smooth_l1")
@@ -177,6 +177,15 @@ class MaxMinDDPGLoss(LossModule):
         with getattr(self, f"target_{which}_actor_params").to_module(module):
             return module.module(x)
 
+    def _act_preactivated(self, x: torch.Tensor, which: str) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The online actor's action and, for a tanh actor, its pre-activation from the same pass
+        (the best response's frozen control has none)."""
+        actor = getattr(self, f"{which}_actor").module
+        if not isinstance(actor, Actor):
+            return actor(x), None
+        z = actor.preactivation(x)
+        return actor.squash(z), z
+
     def _critic_heads(self, x, u, d, target: bool = False) -> torch.Tensor:
         """``Q(x, u, d)``, or ``V(f(x, u, d))`` (``V(x)`` where ``u`` is ``None``): every ensemble
         member's heads from one pass, ``[B, members, heads]`` (the last head is the set's value;
@@ -279,9 +288,7 @@ class MaxMinDDPGLoss(LossModule):
         ``min_d W(f(x, pi_u(x), d))`` over ``pi_d``'s action and the corners, and ``pi_d`` descends
         ``W`` at ``pi_u``'s action."""
         x = td.get(self.tensor_keys.observation).detach()
-        actors = (self.control_actor.module, self.disturbance_actor.module)
-        z = [actor.preactivation(x) for actor in actors]  # once: the actions and their bound
-        u, d = (actor.squash(zi) for actor, zi in zip(actors, z))
+        (u, zu), (d, zd) = self._act_preactivated(x, "control"), self._act_preactivated(x, "disturbance")
         # the actors' head: the first (a two-head critic's plain value; the only one otherwise)
         head = lambda nxt: combine_members(self.critic.module.heads(nxt)[..., 0])  # noqa: E731
         with hold_out_net(self.critic):  # the critic is a fixed landscape for the actors
@@ -293,7 +300,8 @@ class MaxMinDDPGLoss(LossModule):
                 _, w = candidate_game(self.problem, head, x, u, d.detach(), empty, self.disturbance_corners)
                 loss = -(w[0].amin(0) + descent).mean()
         if self.saturation_bound is not None:
-            loss = loss + sum(saturation_penalty(zi, self.saturation_bound).mean() for zi in z)
+            bounded = (z for z in (zu, zd) if z is not None)
+            loss = loss + sum(saturation_penalty(z, self.saturation_bound).mean() for z in bounded)
         return loss
 
     def forward(self, td: TensorDictBase) -> TensorDict:

@@ -620,3 +620,22 @@ def test_a_saturated_actor_recovers_only_with_the_saturation_bound(bound):
         else:
             assert actor.preactivation(x).abs().max() < bound + 1.0
             assert moved > 0.02 * float(p.control_high[0])  # off the corner: the gradient lives again
+
+
+def test_the_saturation_bound_leaves_a_frozen_control_alone():
+    """The best response trains a disturbance against a frozen control (no tanh actor): with the
+    bound on, only the disturbance actor's pre-activation is penalised, and the loss runs."""
+    from tensordict.nn import TensorDictModule
+
+    from ras_torchrl.verification.best_response import FrozenControl
+
+    p = get_problem("double_integrator")
+    nets = StageNetworks(p, {"critic": "value", **NET})
+    keys = (nets.control.in_keys, nets.control.out_keys)
+    frozen = TensorDictModule(FrozenControl(nets.control_policy), *keys)
+    args = (frozen, nets.disturbance, nets.critic, TargetRule("H"), p, "value")
+    loss = MaxMinDDPGLoss(*args, saturation_bound=4.0)
+    nn.init.constant_(nets.disturbance.module.net[-1].bias, 10.0)  # 6 past the bound: penalised
+    x = p.sample(64, generator=torch.Generator().manual_seed(0))
+    free = MaxMinDDPGLoss(*args)
+    assert loss.loss_actor(batch(p, x)) > free.loss_actor(batch(p, x)) + 30
