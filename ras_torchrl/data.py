@@ -193,13 +193,19 @@ def uniform_states(
         with torch.no_grad():
             nearest = value(x).squeeze(-1).abs().topk(n, largest=False).indices
         x = x[nearest]
+    return state_frames(problem, x, h_value)
+
+
+def state_frames(problem: Problem, x: torch.Tensor, h_value: torch.nn.Module | None) -> TensorDictBase:
+    """States ``x`` ``(N, n)`` as frames ``[N, 1]`` with the keys a value critic's loss reads: the
+    state, its margins and, with the frozen stage-H value ``h_value`` (stage V), its ``H(x)``."""
     frames = TensorDict(
         {
             TRANSITION_KEYS[0]: x,
             TRANSITION_KEYS[3]: problem.target_margin(x),
             TRANSITION_KEYS[4]: problem.safety_margin(x),
         },
-        batch_size=[n],
+        batch_size=[len(x)],
     ).unsqueeze(1)  # the agent dimension of TorchRL's PettingZoo layout
     return label_h_value(frames, h_value)
 

@@ -56,6 +56,12 @@ class SetEvaluator:
         reference: a tabular solution (2-D and 3-D problems).
         h_nets: stage V: the stage-H networks (for ``pi_RAS``).
         n_states, steps: rollout sample size and horizon.
+        max_failures: how many states of the failed rollouts :attr:`failures` keeps.
+
+    After each call, :attr:`failures` holds states (``(N, n)``, inside the constraint set) visited
+    by the rollouts whose claim failed: where the stage's value claims what its policy does not
+    do, e.g. the rest point a policy stalls at while its value is still positive. The trainer
+    draws part of its fresh states from them (``algo.stages.<S>.failure_share``).
     """
 
     def __init__(
@@ -68,10 +74,13 @@ class SetEvaluator:
         n_states: int = 1000,
         steps: int = 200,
         seed: int = 0,
+        max_failures: int = 65536,
     ):
         self.problem, self.stage, self.hg_threshold = problem, stage_record(stage), float(hg_threshold)
         self.reference, self.h_nets = reference, h_nets
         self.n_states, self.steps, self.seed = n_states, steps, seed
+        self.max_failures = int(max_failures)
+        self.failures: torch.Tensor | None = None
 
     def predicted(self, nets: StageNetworks, x: torch.Tensor) -> torch.Tensor:
         w = nets.value()(x).squeeze(-1)
@@ -79,18 +88,27 @@ class SetEvaluator:
             return transform_hg(w, self.problem.target_margin(x), self.hg_threshold) > 0
         return w > 0
 
-    def outcome(self, nets: StageNetworks, x0: torch.Tensor) -> torch.Tensor:
+    def outcome(self, nets: StageNetworks, x0: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Whether the stage's policy keeps the stage's claim from each start ``x0``, against the
-        learned disturbance: H stays in ``T ∩ C`` every step, V (``pi_RAS``) does the RAS task,
-        RA reaches ``T`` safely."""
+        learned disturbance (H stays in ``T ∩ C`` every step, V (``pi_RAS``) does the RAS task,
+        RA reaches ``T`` safely), and the rollouts' states ``(steps + 1, B, n)``."""
         p = self.problem
         control = nets.control_policy
         if self.stage.reach == "H_g":
             control = SwitchingPolicy(p, self.h_nets, nets, self.hg_threshold)
         states = rollout(p, x0, control, nets.disturbance_policy, self.steps)
         if self.stage.kernel:
-            return ras_task_success(p, states, min_stay=self.steps + 1)
-        return (ras_task_success if self.stage.reach == "H_g" else reached_target)(p, states)
+            return ras_task_success(p, states, min_stay=self.steps + 1), states
+        return (ras_task_success if self.stage.reach == "H_g" else reached_target)(p, states), states
+
+    def keep_failures(self, states: torch.Tensor, failed: torch.Tensor, gen: torch.Generator) -> None:
+        """:attr:`failures`: up to ``max_failures`` of the states inside the constraint set that
+        the rollouts marked ``failed`` (``(B,)``) visited, drawn uniformly (``None``: none failed)."""
+        x = states[:, failed].reshape(-1, states.shape[-1])
+        x = x[self.problem.safety_margin(x) > 0]
+        if len(x) > self.max_failures:
+            x = x[torch.randperm(len(x), generator=gen, device=gen.device)[: self.max_failures].to(x.device)]
+        self.failures = x if len(x) else None
 
     def __call__(self, nets: StageNetworks) -> dict:
         name = self.stage.prefix
@@ -103,7 +121,11 @@ class SetEvaluator:
             iou = float((pred & true).sum() / (pred | true).sum().clamp(min=1))
             claimed = lambda x: self.predicted(nets, x)  # noqa: E731
             x0 = sample_where(p, claimed, self.n_states, gen, device, what=f"the learned {name.upper()} set")
-            precision = float(self.outcome(nets, x0).float().mean()) if len(x0) else 0.0
+            precision, self.failures = 0.0, None
+            if len(x0):
+                success, states = self.outcome(nets, x0)
+                self.keep_failures(states, ~success, gen)
+                precision = float(success.float().mean())
             return {
                 "score": iou * precision,
                 f"{name}_iou_vs_grid": iou,
@@ -115,8 +137,9 @@ class SetEvaluator:
         else:
             x0 = p.sample(self.n_states, generator=gen)
         x0 = x0.to(device)
-        outcome = self.outcome(nets, x0)
+        outcome, states = self.outcome(nets, x0)
         pred = self.predicted(nets, x0)
+        self.keep_failures(states, pred & ~outcome, gen)
         return {
             "score": net_verified_fraction(pred, outcome),
             f"{name}_balanced_accuracy": balanced_accuracy(pred, outcome),
