@@ -84,7 +84,7 @@ class CallbackList(Callback):
 class Evaluation(Callback):
     """``evaluator(nets)`` every ``interval`` updates and at the last, with the discount the stage
     trains at (``gamma``): ``trainer.last_metrics`` and the states of its failed rollouts
-    (``trainer.failures``, where the evaluator keeps them), then every callback's
+    (``trainer.add_failures``, where the evaluator keeps them), then every callback's
     :meth:`~Callback.on_evaluate`."""
 
     def __init__(self, evaluator: Evaluator, interval: int):
@@ -98,7 +98,7 @@ class Evaluation(Callback):
             metrics = {**self.evaluator(trainer.nets), "gamma": trainer.gamma}
         trainer.nets.train()
         trainer.last_metrics = metrics
-        trainer.failures = getattr(self.evaluator, "failures", None)
+        trainer.add_failures(getattr(self.evaluator, "failures", None))
         trainer.callbacks.on_evaluate(trainer, metrics)
 
 

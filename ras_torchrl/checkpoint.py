@@ -144,9 +144,9 @@ class StageCheckpoint:
     #: latest began (``gamma`` is the one it trains at)
     retries: int = 0
     retry_start: int = 0
-    #: ``algo.stages.<S>.failure_share``: the latest training score's failed claims that its
-    #: batches draw from (``FailedClaims._asdict()``; ``None``: none, or the share is 0)
-    failures: dict | None = None
+    #: ``algo.stages.<S>.failure_share``: the states of failed claims that its batches draw from
+    #: (``None``: none, or the share is 0)
+    failures: torch.Tensor | None = None
 
     _COUNTERS = ("updates", "frames", "train_seconds")
 

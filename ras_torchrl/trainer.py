@@ -39,9 +39,11 @@ from .data import (
 from .learner import Learner, make_loss, make_networks, make_optimizers, stage_gamma, stage_network
 from .networks import StageNetworks
 from .targets import TargetRule
-from .verification.set_quality import FailedClaims
 
 log = logging.getLogger(__name__)
+
+#: the most states of failed claims a stage keeps (``algo.stages.<S>.failure_share``)
+FAILURE_POOL = 65536
 
 
 def check_resumable(ckpt: dict, cfg: DictConfig, stage: str) -> None:
@@ -128,10 +130,10 @@ class StageTrainer:
         self.uniform = int(round(share * batch_size))
         #: ``uniform_pool > 1``: the online critic's value, which ranks the fresh draws
         self.boundary_value = self.nets.value() if self.stage_cfg.uniform_pool > 1 else None
-        #: ``failure_share``: up to that share of the fresh states drawn from ``failures``, the
-        #: latest training score's failed claims (:class:`~ras_torchrl.callbacks.Evaluation`)
-        self.failure_share = float(self.stage_cfg.failure_share) if self.uniform else 0.0
-        self.failures: FailedClaims | None = None
+        #: ``failure_share``: that share of the fresh states drawn from ``failures``, the states
+        #: that the failed claims of the training scores visited (:meth:`add_failures`)
+        self.n_failures = int(round(self.stage_cfg.failure_share * self.uniform))
+        self.failures: torch.Tensor | None = None
         self.buffer = make_replay_buffer(cfg.replay_buffer.size, batch_size - self.uniform, self.device)
         self.callbacks = stage_callbacks(cfg.train, evaluator, logger, progress, time_limit)
         self.updates, self.frames, self.train_seconds = 0, 0, 0.0
@@ -255,16 +257,14 @@ class StageTrainer:
     def batch(self) -> TensorDictBase:
         """One update's batch: ``batch_size`` transitions from the replay buffer, or with
         ``uniform_fraction`` that share of fresh states and the rest replayed (the keys the value
-        critic's loss reads). The fresh states are uniform (:func:`uniform_states`), but for a
-        share drawn from the states that the latest training score's failed rollouts visited:
-        where the stage's value claims what its policy does not do, so that the targets there
-        correct the claim (the rest points a 50-step episode rarely reaches). The share is
-        ``failure_share`` times the failed share of the score's claims, so a few failed rollouts
-        are not replayed out of proportion."""
+        critic's loss reads). The fresh states are uniform (:func:`uniform_states`), but for
+        ``failure_share`` of them drawn from ``failures`` once it holds any: where the stage's
+        value claimed what its policy did not do, so that the targets there correct the claim (the
+        rest points a 50-step episode rarely reaches)."""
         batch = self.buffer.sample().to(self.device)
         if not self.uniform:
             return batch
-        n_failures = self.n_failures()
+        n_failures = self.n_failures if self.failures is not None else 0
         h_value = self.loss.rule.h_value
         fresh = uniform_states(
             self.problem,
@@ -276,16 +276,19 @@ class StageTrainer:
         )
         parts = [batch.select(*fresh.keys(True, True)), fresh]
         if n_failures:
-            states = self.failures.states
-            drawn = torch.randint(len(states), (n_failures,), device=states.device)
-            parts.append(state_frames(self.problem, states[drawn].to(self.device), h_value))
+            drawn = torch.randint(len(self.failures), (n_failures,), device=self.failures.device)
+            parts.append(state_frames(self.problem, self.failures[drawn].to(self.device), h_value))
         return torch.cat(parts)
 
-    def n_failures(self) -> int:
-        """How many of a batch's fresh states come from ``failures``."""
-        if self.failures is None:
-            return 0
-        return int(round(self.failure_share * self.failures.rate * self.uniform))
+    def add_failures(self, states: torch.Tensor | None) -> None:
+        """Add the states of a training score's failed claims to ``failures``, which keeps the
+        newest ``FAILURE_POOL``: the failures of several scores, so a rest point that one score no
+        longer meets (its set shrank back) stays in the batches. Their targets are the Bellman
+        targets wherever they lie, so a state kept after its claim came true biases nothing."""
+        if states is None or not self.n_failures:
+            return
+        pool = states if self.failures is None else torch.cat([states, self.failures])
+        self.failures = pool[:FAILURE_POOL]
 
     def rate(self) -> float:
         """Updates per second in this session (since :meth:`train` started or resumed)."""
@@ -349,7 +352,7 @@ class StageTrainer:
             reference_iou=self.reference_iou,
             retries=self.retries,
             retry_start=self.retry_start,
-            failures=self.failures._asdict() if self.failure_share and self.failures else None,
+            failures=self.failures,
         )
 
     def save(self, which: str = "last") -> Path:
@@ -386,7 +389,7 @@ class StageTrainer:
                 "use another hydra.run.dir"
             )
         self.retries, self.retry_start = record.retries, record.retry_start
-        self.failures = FailedClaims(**record.failures) if record.failures else None
+        self.failures = record.failures
         self._set_gamma()
         loaded = self.exact_resume and load_buffer(self.buffer, self._buffer_dir(), self.updates)
         if self.exact_resume and not loaded:

@@ -1,13 +1,12 @@
 """``algo.stages.<S>.failure_share``: the training score's failed rollouts feed the batches."""
 
-import pytest
 import torch
 
 from envs import get_problem
 from ras_torchrl.data import TRANSITION_KEYS
 from ras_torchrl.networks import StageNetworks
-from ras_torchrl.trainer import StageTrainer
-from ras_torchrl.verification.set_quality import FailedClaims, SetEvaluator
+from ras_torchrl.trainer import FAILURE_POOL, StageTrainer
+from ras_torchrl.verification.set_quality import SetEvaluator
 from tests.test_resume import algo
 
 NET = {"critic": "value", "actor_hidden": [16], "critic_hidden": [32], "activation": "silu"}
@@ -16,17 +15,14 @@ NET = {"critic": "value", "actor_hidden": [16], "critic_hidden": [32], "activati
 def test_the_training_score_keeps_the_states_of_its_failed_claims_only():
     """A critic that claims every state (constant 10) fails from most of them with untrained
     actors: the evaluator keeps states its failed rollouts visited, inside the constraint set and
-    at most ``max_failures``, and the failed share of the claims (1 - the precision). One that
-    claims nothing has no failed claim, whatever its policy does."""
+    at most ``max_failures``. One that claims nothing has no failed claim, whatever its policy does."""
     torch.manual_seed(0)
     p = get_problem("double_integrator")
     evaluator = SetEvaluator(p, "RA", 0.0, n_states=200, steps=50, max_failures=3000)
     metrics = evaluator(StageNetworks(p, NET, init_value=10.0))
     assert metrics["ra_precision"] < 1.0
-    assert evaluator.failures is not None
-    failures, rate = evaluator.failures
-    assert rate == pytest.approx(1 - metrics["ra_precision"])
-    assert 0 < len(failures) <= 3000 and failures.shape[-1] == p.state_dim
+    failures = evaluator.failures
+    assert failures is not None and 0 < len(failures) <= 3000 and failures.shape[-1] == p.state_dim
     assert (p.safety_margin(failures) > 0).all()
     assert len(torch.unique(failures, dim=0)) > 100  # many states of many rollouts, not one
     evaluator(StageNetworks(p, NET, init_value=-10.0))
@@ -35,8 +31,8 @@ def test_the_training_score_keeps_the_states_of_its_failed_claims_only():
 
 def test_a_batch_draws_its_failure_share_from_the_failed_states(tmp_path):
     """With ``uniform_fraction`` 0.5 and ``failure_share`` 0.5 of batches of 32, 8 states of each
-    batch come from ``trainer.failures`` where every claim failed (with their margins), 4 where
-    half did, none before any; and the stage's evaluations are what set it."""
+    batch come from ``trainer.failures`` once it holds any (with their margins), none before; the
+    stage's evaluations are what fill it, and it keeps the newest states of several."""
     p = get_problem("double_integrator")
     cfg = algo(20, False, uniform=0.5)
     cfg.stages.H.failure_share = 0.5
@@ -45,8 +41,14 @@ def test_a_batch_draws_its_failure_share_from_the_failed_states(tmp_path):
     trainer = StageTrainer(p, "H", cfg, tmp_path, seed=0, evaluator=evaluator)
     sentinel = torch.tensor([[0.123, -0.456]])
     trainer.train()
-    assert evaluator.failures is not None and trainer.failures is evaluator.failures
-    trainer.failures = FailedClaims(sentinel, 1.0)
+    assert evaluator.failures is not None and len(trainer.failures) >= len(evaluator.failures)
+    torch.testing.assert_close(trainer.failures[: len(evaluator.failures)], evaluator.failures)
+    trainer.failures = None
+    trainer.add_failures(sentinel)
+    trainer.add_failures(torch.zeros(FAILURE_POOL, 2))  # a later score's: the sentinel drops out
+    assert len(trainer.failures) == FAILURE_POOL and not (trainer.failures == sentinel).all(-1).any()
+    trainer.failures = None
+    trainer.add_failures(sentinel)
     batch = trainer.batch()
     x = batch.get(TRANSITION_KEYS[0]).squeeze(1)
     at_sentinel = (x == sentinel).all(-1)
@@ -54,8 +56,6 @@ def test_a_batch_draws_its_failure_share_from_the_failed_states(tmp_path):
     torch.testing.assert_close(
         batch.get(TRANSITION_KEYS[3]).squeeze(1)[at_sentinel], p.target_margin(sentinel).expand(8)
     )
-    trainer.failures = FailedClaims(sentinel, 0.5)
-    assert int((trainer.batch().get(TRANSITION_KEYS[0]).squeeze(1) == sentinel).all(-1).sum()) == 4
     trainer.failures = None
     assert not (trainer.batch().get(TRANSITION_KEYS[0]).squeeze(1) == sentinel).all(-1).any()
 
@@ -66,8 +66,7 @@ def test_the_failed_states_resume_with_the_stage(tmp_path):
     cfg = algo(4, False, uniform=0.5)
     cfg.stages.H.failure_share = 0.5
     trainer = StageTrainer(p, "H", cfg, tmp_path, seed=0)
-    trainer.failures = FailedClaims(p.sample(50, generator=torch.Generator().manual_seed(1)), 0.3)
+    trainer.add_failures(p.sample(50, generator=torch.Generator().manual_seed(1)))
     trainer.save("last")
     resumed = StageTrainer(p, "H", cfg, tmp_path, seed=0, resume=True)
-    torch.testing.assert_close(resumed.failures.states, trainer.failures.states)
-    assert resumed.failures.rate == 0.3 and resumed.n_failures() == trainer.n_failures() == 2
+    torch.testing.assert_close(resumed.failures, trainer.failures)

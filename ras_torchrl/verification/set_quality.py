@@ -7,8 +7,6 @@ against batched rollouts (states it claims correctly minus states it claims wron
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import torch
 
 from envs import Problem
@@ -41,14 +39,6 @@ def net_verified_fraction(pred: torch.Tensor, outcome: torch.Tensor) -> float:
     return float(((pred & outcome).float().sum() - (pred & ~outcome).float().sum()) / len(pred))
 
 
-class FailedClaims(NamedTuple):
-    """What a training score's failed claims leave: ``states`` ``(N, n)`` their rollouts visited
-    inside the constraint set, and ``rate``, the share of the claimed starts that failed."""
-
-    states: torch.Tensor
-    rate: float
-
-
 # ----------------------------------------------------------------- per-stage set quality
 class SetEvaluator:
     """Score of a stage's learned set while training.
@@ -68,10 +58,10 @@ class SetEvaluator:
         n_states, steps: rollout sample size and horizon.
         max_failures: how many states of the failed rollouts :attr:`failures` keeps.
 
-    After each call, :attr:`failures` holds the :class:`FailedClaims` of the rollouts whose claim
-    failed (``None``: none did): where the stage's value claims what its policy does not do, e.g.
-    the rest point a policy stalls at while its value is still positive. The trainer draws part of
-    its fresh states from them (``algo.stages.<S>.failure_share``).
+    After each call, :attr:`failures` holds states (``(N, n)``, inside the constraint set) that the
+    rollouts whose claim failed visited (``None``: none failed): where the stage's value claims
+    what its policy does not do, e.g. the rest point a policy stalls at while its value is still
+    positive. The trainer draws part of its fresh states from them (``algo.stages.<S>.failure_share``).
     """
 
     def __init__(
@@ -84,13 +74,13 @@ class SetEvaluator:
         n_states: int = 1000,
         steps: int = 200,
         seed: int = 0,
-        max_failures: int = 65536,
+        max_failures: int = 8192,
     ):
         self.problem, self.stage, self.hg_threshold = problem, stage_record(stage), float(hg_threshold)
         self.reference, self.h_nets = reference, h_nets
         self.n_states, self.steps, self.seed = n_states, steps, seed
         self.max_failures = int(max_failures)
-        self.failures: FailedClaims | None = None
+        self.failures: torch.Tensor | None = None
 
     def predicted(self, nets: StageNetworks, x: torch.Tensor) -> torch.Tensor:
         w = nets.value()(x).squeeze(-1)
@@ -111,17 +101,14 @@ class SetEvaluator:
             return ras_task_success(p, states, min_stay=self.steps + 1), states
         return (ras_task_success if self.stage.reach == "H_g" else reached_target)(p, states), states
 
-    def keep_failures(
-        self, states: torch.Tensor, failed: torch.Tensor, claimed: int, gen: torch.Generator
-    ) -> None:
+    def keep_failures(self, states: torch.Tensor, failed: torch.Tensor, gen: torch.Generator) -> None:
         """:attr:`failures`: up to ``max_failures`` of the states inside the constraint set that
-        the rollouts marked ``failed`` (``(B,)``) visited, drawn uniformly, and the failed share of
-        the ``claimed`` starts (``None``: none failed)."""
+        the rollouts marked ``failed`` (``(B,)``) visited, drawn uniformly (``None``: none failed)."""
         x = states[:, failed].reshape(-1, states.shape[-1])
         x = x[self.problem.safety_margin(x) > 0]
         if len(x) > self.max_failures:
             x = x[torch.randperm(len(x), generator=gen, device=gen.device)[: self.max_failures].to(x.device)]
-        self.failures = FailedClaims(x, float(failed.sum()) / claimed) if len(x) else None
+        self.failures = x if len(x) else None
 
     def __call__(self, nets: StageNetworks) -> dict:
         name = self.stage.prefix
@@ -137,7 +124,7 @@ class SetEvaluator:
             precision, self.failures = 0.0, None
             if len(x0):
                 success, states = self.outcome(nets, x0)
-                self.keep_failures(states, ~success, len(x0), gen)
+                self.keep_failures(states, ~success, gen)
                 precision = float(success.float().mean())
             return {
                 "score": iou * precision,
@@ -152,7 +139,7 @@ class SetEvaluator:
         x0 = x0.to(device)
         outcome, states = self.outcome(nets, x0)
         pred = self.predicted(nets, x0)
-        self.keep_failures(states, pred & ~outcome, max(int(pred.sum()), 1), gen)
+        self.keep_failures(states, pred & ~outcome, gen)
         return {
             "score": net_verified_fraction(pred, outcome),
             f"{name}_balanced_accuracy": balanced_accuracy(pred, outcome),
