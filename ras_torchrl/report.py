@@ -31,6 +31,7 @@ from .figures import draw_regions  # noqa: E402
 from .rollout import first_step  # noqa: E402
 from .stages import STAGES  # noqa: E402
 from .verification.policy_gap import CORNERS_OVERRIDES, MIN_STARTS, actor_limits_the_set  # noqa: E402
+from .verification.set_quality import TRUSTED_SUCCESS  # noqa: E402
 
 #: columns of the adversary table: (header, metric key before the adversary suffix)
 COLUMNS = (
@@ -46,9 +47,6 @@ GRID_COLUMNS = (
     ("outside both sets, pi_RAS succeeds", "grid_outside_success"),
 )
 POLICY_NAMES = {"ras": "pi_RAS", "ra": "RA policy"}
-#: below this success of ``pi_RAS`` from its own set's starts, under the learned disturbance it was
-#: trained against (Claim 3's protocol), the report and the log warn that the set is not to be trusted
-TRUSTED_SUCCESS = 0.95
 
 
 def fmt(value) -> str:

@@ -6,7 +6,7 @@ from envs import get_problem
 from ras_torchrl.data import TRANSITION_KEYS
 from ras_torchrl.networks import StageNetworks
 from ras_torchrl.trainer import FAILURE_POOL, StageTrainer
-from ras_torchrl.verification.set_quality import SetEvaluator
+from ras_torchrl.verification.set_quality import TRUSTED_SUCCESS, SetEvaluator
 from tests.test_resume import algo
 
 NET = {"critic": "value", "actor_hidden": [16], "critic_hidden": [32], "activation": "silu"}
@@ -27,6 +27,22 @@ def test_the_training_score_keeps_the_states_of_its_failed_claims_only():
     assert len(torch.unique(failures, dim=0)) > 100  # many states of many rollouts, not one
     evaluator(StageNetworks(p, NET, init_value=-10.0))
     assert evaluator.failures is None
+
+
+def test_a_score_whose_claims_hold_but_for_a_few_feeds_no_failures():
+    """Failed claims are kept only where more than ``1 - TRUSTED_SUCCESS`` of the claims failed: a
+    few failed starts at the boundary of a set whose claims hold are not replayed."""
+    p = get_problem("double_integrator")
+    evaluator = SetEvaluator(p, "V", 0.0)
+    states = p.sample(10 * 100, generator=torch.Generator().manual_seed(0)).reshape(10, 100, 2)
+    gen = torch.Generator().manual_seed(0)
+    few = int((1 - TRUSTED_SUCCESS) * 100)
+    for n_failed, kept in ((few, False), (few + 1, True)):
+        failed = torch.arange(100) < n_failed
+        evaluator.keep_failures(states, failed, 100, gen)
+        assert (evaluator.failures is not None) == kept
+    inside = p.safety_margin(states[:, failed].reshape(-1, 2)) > 0
+    assert len(evaluator.failures) == int(inside.sum())
 
 
 def test_a_batch_draws_its_failure_share_from_the_failed_states(tmp_path):

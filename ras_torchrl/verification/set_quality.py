@@ -18,6 +18,11 @@ from ..rollout import ras_task_success, reached_target, rollout
 from ..stages import stage as stage_record
 from ..targets import transform_hg
 
+#: the least share of its claimed starts from which a learned set's policy must keep the claim for
+#: the set to be trusted: the evaluation warns below it (:func:`ras_torchrl.report.precision_warning`),
+#: and a training score whose claims fail more often feeds its failures to the batches
+TRUSTED_SUCCESS = 0.95
+
 
 # ----------------------------------------------------------------- helpers
 def nets_device(nets: StageNetworks) -> torch.device:
@@ -59,9 +64,11 @@ class SetEvaluator:
         max_failures: how many states of the failed rollouts :attr:`failures` keeps.
 
     After each call, :attr:`failures` holds states (``(N, n)``, inside the constraint set) that the
-    rollouts whose claim failed visited (``None``: none failed): where the stage's value claims
-    what its policy does not do, e.g. the rest point a policy stalls at while its value is still
-    positive. The trainer draws part of its fresh states from them (``algo.stages.<S>.failure_share``).
+    rollouts whose claim failed visited, where more than ``1 - TRUSTED_SUCCESS`` of the claims
+    failed (``None`` otherwise): where the stage's value claims what its policy does not do, e.g.
+    the rest point a policy stalls at while its value is still positive. The trainer draws part of
+    its fresh states from them (``algo.stages.<S>.failure_share``); a set whose claims hold, but
+    for a few starts at its boundary, feeds none.
     """
 
     def __init__(
@@ -101,9 +108,15 @@ class SetEvaluator:
             return ras_task_success(p, states, min_stay=self.steps + 1), states
         return (ras_task_success if self.stage.reach == "H_g" else reached_target)(p, states), states
 
-    def keep_failures(self, states: torch.Tensor, failed: torch.Tensor, gen: torch.Generator) -> None:
+    def keep_failures(
+        self, states: torch.Tensor, failed: torch.Tensor, claimed: int, gen: torch.Generator
+    ) -> None:
         """:attr:`failures`: up to ``max_failures`` of the states inside the constraint set that
-        the rollouts marked ``failed`` (``(B,)``) visited, drawn uniformly (``None``: none failed)."""
+        the rollouts marked ``failed`` (``(B,)``) visited, drawn uniformly, if more than
+        ``1 - TRUSTED_SUCCESS`` of the ``claimed`` starts failed (else ``None``)."""
+        self.failures = None
+        if int(failed.sum()) <= (1 - TRUSTED_SUCCESS) * claimed:
+            return
         x = states[:, failed].reshape(-1, states.shape[-1])
         x = x[self.problem.safety_margin(x) > 0]
         if len(x) > self.max_failures:
@@ -124,7 +137,7 @@ class SetEvaluator:
             precision, self.failures = 0.0, None
             if len(x0):
                 success, states = self.outcome(nets, x0)
-                self.keep_failures(states, ~success, gen)
+                self.keep_failures(states, ~success, len(x0), gen)
                 precision = float(success.float().mean())
             return {
                 "score": iou * precision,
@@ -139,7 +152,7 @@ class SetEvaluator:
         x0 = x0.to(device)
         outcome, states = self.outcome(nets, x0)
         pred = self.predicted(nets, x0)
-        self.keep_failures(states, pred & ~outcome, gen)
+        self.keep_failures(states, pred & ~outcome, int(pred.sum()), gen)
         return {
             "score": net_verified_fraction(pred, outcome),
             f"{name}_balanced_accuracy": balanced_accuracy(pred, outcome),
