@@ -42,8 +42,8 @@ from .targets import TargetRule
 
 log = logging.getLogger(__name__)
 
-#: the most states of failed claims a stage keeps (``algo.stages.<S>.failure_share``)
-FAILURE_POOL = 65536
+#: the training scores whose failed claims a stage keeps (``algo.stages.<S>.failure_share``)
+FAILURE_SCORES = 3
 
 
 def check_resumable(ckpt: dict, cfg: DictConfig, stage: str) -> None:
@@ -131,8 +131,9 @@ class StageTrainer:
         #: ``uniform_pool > 1``: the online critic's value, which ranks the fresh draws
         self.boundary_value = self.nets.value() if self.stage_cfg.uniform_pool > 1 else None
         #: ``failure_share``: that share of the fresh states drawn from ``failures``, the states
-        #: that the failed claims of the training scores visited (:meth:`add_failures`)
+        #: that the failed claims of the latest training scores visited (:meth:`add_failures`)
         self.n_failures = int(round(self.stage_cfg.failure_share * self.uniform))
+        self.failure_scores: list[torch.Tensor | None] = []
         self.failures: torch.Tensor | None = None
         self.buffer = make_replay_buffer(cfg.replay_buffer.size, batch_size - self.uniform, self.device)
         self.callbacks = stage_callbacks(cfg.train, evaluator, logger, progress, time_limit)
@@ -281,14 +282,15 @@ class StageTrainer:
         return torch.cat(parts)
 
     def add_failures(self, states: torch.Tensor | None) -> None:
-        """Add the states of a training score's failed claims to ``failures``, which keeps the
-        newest ``FAILURE_POOL``: the failures of several scores, so a rest point that one score no
-        longer meets (its set shrank back) stays in the batches. Their targets are the Bellman
-        targets wherever they lie, so a state kept after its claim came true biases nothing."""
-        if states is None or not self.n_failures:
+        """A training score's failed claims (``None``: it fed none): ``failures`` holds those of
+        the latest ``FAILURE_SCORES`` scores, so a rest point that one score no longer meets (the
+        set shrank back from it) stays in the batches for a while, and one the policies have left
+        drops out. Their targets are the Bellman targets wherever they lie."""
+        if not self.n_failures:
             return
-        pool = states if self.failures is None else torch.cat([states, self.failures])
-        self.failures = pool[:FAILURE_POOL]
+        self.failure_scores = [*self.failure_scores, states][-FAILURE_SCORES:]
+        kept = [x for x in self.failure_scores if x is not None]
+        self.failures = torch.cat(kept) if kept else None
 
     def rate(self) -> float:
         """Updates per second in this session (since :meth:`train` started or resumed)."""
@@ -352,7 +354,7 @@ class StageTrainer:
             reference_iou=self.reference_iou,
             retries=self.retries,
             retry_start=self.retry_start,
-            failures=self.failures,
+            failure_scores=self.failure_scores,
         )
 
     def save(self, which: str = "last") -> Path:
@@ -389,7 +391,8 @@ class StageTrainer:
                 "use another hydra.run.dir"
             )
         self.retries, self.retry_start = record.retries, record.retry_start
-        self.failures = record.failures
+        for states in record.failure_scores:
+            self.add_failures(states)
         self._set_gamma()
         loaded = self.exact_resume and load_buffer(self.buffer, self._buffer_dir(), self.updates)
         if self.exact_resume and not loaded:

@@ -5,7 +5,7 @@ import torch
 from envs import get_problem
 from ras_torchrl.data import TRANSITION_KEYS
 from ras_torchrl.networks import StageNetworks
-from ras_torchrl.trainer import FAILURE_POOL, StageTrainer
+from ras_torchrl.trainer import FAILURE_SCORES, StageTrainer
 from ras_torchrl.verification.set_quality import TRUSTED_SUCCESS, SetEvaluator
 from tests.test_resume import algo
 
@@ -48,7 +48,8 @@ def test_a_score_whose_claims_hold_but_for_a_few_feeds_no_failures():
 def test_a_batch_draws_its_failure_share_from_the_failed_states(tmp_path):
     """With ``uniform_fraction`` 0.5 and ``failure_share`` 0.5 of batches of 32, 8 states of each
     batch come from ``trainer.failures`` once it holds any (with their margins), none before; the
-    stage's evaluations are what fill it, and it keeps the newest states of several."""
+    stage's evaluations are what fill it, and it keeps the failures of the latest ``FAILURE_SCORES``
+    scores."""
     p = get_problem("double_integrator")
     cfg = algo(20, False, uniform=0.5)
     cfg.stages.H.failure_share = 0.5
@@ -57,13 +58,16 @@ def test_a_batch_draws_its_failure_share_from_the_failed_states(tmp_path):
     trainer = StageTrainer(p, "H", cfg, tmp_path, seed=0, evaluator=evaluator)
     sentinel = torch.tensor([[0.123, -0.456]])
     trainer.train()
-    assert evaluator.failures is not None and len(trainer.failures) >= len(evaluator.failures)
-    torch.testing.assert_close(trainer.failures[: len(evaluator.failures)], evaluator.failures)
-    trainer.failures = None
+    assert evaluator.failures is not None
+    torch.testing.assert_close(trainer.failures[-len(evaluator.failures) :], evaluator.failures)
+    trainer.failure_scores, trainer.failures = [], None
     trainer.add_failures(sentinel)
-    trainer.add_failures(torch.zeros(FAILURE_POOL, 2))  # a later score's: the sentinel drops out
-    assert len(trainer.failures) == FAILURE_POOL and not (trainer.failures == sentinel).all(-1).any()
-    trainer.failures = None
+    for _ in range(FAILURE_SCORES - 1):  # later scores that fed none: the sentinel stays
+        trainer.add_failures(None)
+    assert torch.equal(trainer.failures, sentinel)
+    trainer.add_failures(torch.zeros(5, 2))  # one score more: it drops out
+    assert torch.equal(trainer.failures, torch.zeros(5, 2))
+    trainer.failure_scores, trainer.failures = [], None
     trainer.add_failures(sentinel)
     batch = trainer.batch()
     x = batch.get(TRANSITION_KEYS[0]).squeeze(1)
@@ -83,6 +87,8 @@ def test_the_failed_states_resume_with_the_stage(tmp_path):
     cfg.stages.H.failure_share = 0.5
     trainer = StageTrainer(p, "H", cfg, tmp_path, seed=0)
     trainer.add_failures(p.sample(50, generator=torch.Generator().manual_seed(1)))
+    trainer.add_failures(None)
     trainer.save("last")
     resumed = StageTrainer(p, "H", cfg, tmp_path, seed=0, resume=True)
     torch.testing.assert_close(resumed.failures, trainer.failures)
+    assert len(resumed.failure_scores) == 2 and resumed.failure_scores[1] is None
