@@ -144,9 +144,9 @@ class StageCheckpoint:
     #: latest began (``gamma`` is the one it trains at)
     retries: int = 0
     retry_start: int = 0
-    #: ``algo.stages.<S>.failure_share``: the states of failed claims of the latest training scores
-    #: that its batches draw from (``None`` for a score that fed none)
-    failure_scores: list = dataclasses.field(default_factory=list)
+    #: ``algo.stages.<S>.failure_share``: the states of failed claims its batches draw from
+    #: (``None``: none)
+    failures: torch.Tensor | None = None
 
     _COUNTERS = ("updates", "frames", "train_seconds")
 

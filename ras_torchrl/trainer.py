@@ -42,8 +42,8 @@ from .targets import TargetRule
 
 log = logging.getLogger(__name__)
 
-#: the training scores whose failed claims a stage keeps (``algo.stages.<S>.failure_share``)
-FAILURE_SCORES = 3
+#: the most states of failed claims a stage keeps (``algo.stages.<S>.failure_share``)
+FAILURE_POOL = 65536
 
 
 def check_resumable(ckpt: dict, cfg: DictConfig, stage: str) -> None:
@@ -131,9 +131,9 @@ class StageTrainer:
         #: ``uniform_pool > 1``: the online critic's value, which ranks the fresh draws
         self.boundary_value = self.nets.value() if self.stage_cfg.uniform_pool > 1 else None
         #: ``failure_share``: that share of the fresh states drawn from ``failures``, the states
-        #: that the failed claims of the latest training scores visited (:meth:`add_failures`)
+        #: that the failed claims of the training scores since the claims last held visited
+        #: (:meth:`add_failures`)
         self.n_failures = int(round(self.stage_cfg.failure_share * self.uniform))
-        self.failure_scores: list[torch.Tensor | None] = []
         self.failures: torch.Tensor | None = None
         self.buffer = make_replay_buffer(cfg.replay_buffer.size, batch_size - self.uniform, self.device)
         self.callbacks = stage_callbacks(cfg.train, evaluator, logger, progress, time_limit)
@@ -282,15 +282,17 @@ class StageTrainer:
         return torch.cat(parts)
 
     def add_failures(self, states: torch.Tensor | None) -> None:
-        """A training score's failed claims (``None``: it fed none): ``failures`` holds those of
-        the latest ``FAILURE_SCORES`` scores, so a rest point that one score no longer meets (the
-        set shrank back from it) stays in the batches for a while, and one the policies have left
-        drops out. Their targets are the Bellman targets wherever they lie."""
+        """A training score's failed claims: ``failures`` gathers those of the scores since the
+        claims last held (the newest ``FAILURE_POOL`` states), so a rest point stays in the batches
+        while the policies keep finding new ones; a score whose claims hold (``None``) empties it.
+        Their targets are the Bellman targets wherever they lie."""
         if not self.n_failures:
             return
-        self.failure_scores = [*self.failure_scores, states][-FAILURE_SCORES:]
-        kept = [x for x in self.failure_scores if x is not None]
-        self.failures = torch.cat(kept) if kept else None
+        if states is None:
+            self.failures = None
+            return
+        pool = states if self.failures is None else torch.cat([states, self.failures])
+        self.failures = pool[:FAILURE_POOL]
 
     def rate(self) -> float:
         """Updates per second in this session (since :meth:`train` started or resumed)."""
@@ -354,7 +356,7 @@ class StageTrainer:
             reference_iou=self.reference_iou,
             retries=self.retries,
             retry_start=self.retry_start,
-            failure_scores=self.failure_scores,
+            failures=self.failures,
         )
 
     def save(self, which: str = "last") -> Path:
@@ -391,8 +393,7 @@ class StageTrainer:
                 "use another hydra.run.dir"
             )
         self.retries, self.retry_start = record.retries, record.retry_start
-        for states in record.failure_scores:
-            self.add_failures(states)
+        self.failures = record.failures
         self._set_gamma()
         loaded = self.exact_resume and load_buffer(self.buffer, self._buffer_dir(), self.updates)
         if self.exact_resume and not loaded:

@@ -5,7 +5,7 @@ import torch
 from envs import get_problem
 from ras_torchrl.data import TRANSITION_KEYS
 from ras_torchrl.networks import StageNetworks
-from ras_torchrl.trainer import FAILURE_SCORES, StageTrainer
+from ras_torchrl.trainer import FAILURE_POOL, StageTrainer
 from ras_torchrl.verification.set_quality import TRUSTED_SUCCESS, SetEvaluator
 from tests.test_resume import algo
 
@@ -48,8 +48,8 @@ def test_a_score_whose_claims_hold_but_for_a_few_feeds_no_failures():
 def test_a_batch_draws_its_failure_share_from_the_failed_states(tmp_path):
     """With ``uniform_fraction`` 0.5 and ``failure_share`` 0.5 of batches of 32, 8 states of each
     batch come from ``trainer.failures`` once it holds any (with their margins), none before; the
-    stage's evaluations are what fill it, and it keeps the failures of the latest ``FAILURE_SCORES``
-    scores."""
+    stage's evaluations are what fill it: it gathers the failures of the scores since the claims
+    last held (the newest ``FAILURE_POOL`` states), and a score whose claims hold empties it."""
     p = get_problem("double_integrator")
     cfg = algo(20, False, uniform=0.5)
     cfg.stages.H.failure_share = 0.5
@@ -59,15 +59,15 @@ def test_a_batch_draws_its_failure_share_from_the_failed_states(tmp_path):
     sentinel = torch.tensor([[0.123, -0.456]])
     trainer.train()
     assert evaluator.failures is not None
-    torch.testing.assert_close(trainer.failures[-len(evaluator.failures) :], evaluator.failures)
-    trainer.failure_scores, trainer.failures = [], None
+    torch.testing.assert_close(trainer.failures[: len(evaluator.failures)], evaluator.failures)
+    trainer.add_failures(None)
+    assert trainer.failures is None
     trainer.add_failures(sentinel)
-    for _ in range(FAILURE_SCORES - 1):  # later scores that fed none: the sentinel stays
-        trainer.add_failures(None)
-    assert torch.equal(trainer.failures, sentinel)
-    trainer.add_failures(torch.zeros(5, 2))  # one score more: it drops out
-    assert torch.equal(trainer.failures, torch.zeros(5, 2))
-    trainer.failure_scores, trainer.failures = [], None
+    trainer.add_failures(torch.zeros(5, 2))  # a later score's: both kept, the newest first
+    assert torch.equal(trainer.failures, torch.cat([torch.zeros(5, 2), sentinel]))
+    trainer.add_failures(torch.ones(FAILURE_POOL, 2))
+    assert torch.equal(trainer.failures, torch.ones(FAILURE_POOL, 2))
+    trainer.add_failures(None)
     trainer.add_failures(sentinel)
     batch = trainer.batch()
     x = batch.get(TRANSITION_KEYS[0]).squeeze(1)
@@ -87,8 +87,6 @@ def test_the_failed_states_resume_with_the_stage(tmp_path):
     cfg.stages.H.failure_share = 0.5
     trainer = StageTrainer(p, "H", cfg, tmp_path, seed=0)
     trainer.add_failures(p.sample(50, generator=torch.Generator().manual_seed(1)))
-    trainer.add_failures(None)
     trainer.save("last")
     resumed = StageTrainer(p, "H", cfg, tmp_path, seed=0, resume=True)
     torch.testing.assert_close(resumed.failures, trainer.failures)
-    assert len(resumed.failure_scores) == 2 and resumed.failure_scores[1] is None
