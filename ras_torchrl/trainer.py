@@ -131,8 +131,7 @@ class StageTrainer:
         #: ``uniform_pool > 1``: the online critic's value, which ranks the fresh draws
         self.boundary_value = self.nets.value() if self.stage_cfg.uniform_pool > 1 else None
         #: ``failure_share``: that share of the fresh states drawn from ``failures``, the states
-        #: that the failed claims of the training scores since the claims last held visited
-        #: (:meth:`add_failures`)
+        #: that the failed claims of the training scores visited (:meth:`add_failures`)
         self.n_failures = int(round(self.stage_cfg.failure_share * self.uniform))
         self.failures: torch.Tensor | None = None
         self.buffer = make_replay_buffer(cfg.replay_buffer.size, batch_size - self.uniform, self.device)
@@ -282,14 +281,12 @@ class StageTrainer:
         return torch.cat(parts)
 
     def add_failures(self, states: torch.Tensor | None) -> None:
-        """A training score's failed claims: ``failures`` gathers those of the scores since the
-        claims last held (the newest ``FAILURE_POOL`` states), so a rest point stays in the batches
-        while the policies keep finding new ones; a score whose claims hold (``None``) empties it.
-        Their targets are the Bellman targets wherever they lie."""
-        if not self.n_failures:
-            return
-        if states is None:
-            self.failures = None
+        """A training score's failed claims (``None``: it fed none): ``failures`` gathers those of
+        every score that fed any, the newest ``FAILURE_POOL`` states, so a rest point stays in the
+        batches after the set has shrunk back from it (the policies keep finding new ones, and the
+        set grows back in where one is dropped). Their targets are the Bellman targets wherever
+        they lie."""
+        if states is None or not self.n_failures:
             return
         pool = states if self.failures is None else torch.cat([states, self.failures])
         self.failures = pool[:FAILURE_POOL]

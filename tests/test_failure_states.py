@@ -48,8 +48,8 @@ def test_a_score_whose_claims_hold_but_for_a_few_feeds_no_failures():
 def test_a_batch_draws_its_failure_share_from_the_failed_states(tmp_path):
     """With ``uniform_fraction`` 0.5 and ``failure_share`` 0.5 of batches of 32, 8 states of each
     batch come from ``trainer.failures`` once it holds any (with their margins), none before; the
-    stage's evaluations are what fill it: it gathers the failures of the scores since the claims
-    last held (the newest ``FAILURE_POOL`` states), and a score whose claims hold empties it."""
+    stage's evaluations are what fill it: it gathers the failures of every score that fed any, the
+    newest ``FAILURE_POOL`` states."""
     p = get_problem("double_integrator")
     cfg = algo(20, False, uniform=0.5)
     cfg.stages.H.failure_share = 0.5
@@ -60,14 +60,14 @@ def test_a_batch_draws_its_failure_share_from_the_failed_states(tmp_path):
     trainer.train()
     assert evaluator.failures is not None
     torch.testing.assert_close(trainer.failures[: len(evaluator.failures)], evaluator.failures)
-    trainer.add_failures(None)
-    assert trainer.failures is None
+    trainer.failures = None
     trainer.add_failures(sentinel)
-    trainer.add_failures(torch.zeros(5, 2))  # a later score's: both kept, the newest first
+    trainer.add_failures(None)  # a later score that fed none: the pool stays
+    trainer.add_failures(torch.zeros(5, 2))  # a later one's: both kept, the newest first
     assert torch.equal(trainer.failures, torch.cat([torch.zeros(5, 2), sentinel]))
-    trainer.add_failures(torch.ones(FAILURE_POOL, 2))
+    trainer.add_failures(torch.ones(FAILURE_POOL, 2))  # the oldest drop out
     assert torch.equal(trainer.failures, torch.ones(FAILURE_POOL, 2))
-    trainer.add_failures(None)
+    trainer.failures = None
     trainer.add_failures(sentinel)
     batch = trainer.batch()
     x = batch.get(TRANSITION_KEYS[0]).squeeze(1)

@@ -71,9 +71,10 @@ replay_buffer:
 # it helped and where it did not), with uniform_pool > 1 those fresh states being the ones nearest
 # the learned boundary (smallest |W|) among uniform_pool times as many draws (V and RA: half of
 # each batch, the nearest quarter of the draws; a Q critic replays its whole batch), the share of
-# those fresh states drawn instead from the states that the training scores' failed rollouts visited
-# (where the value claimed what its policy did not do, e.g. a rest point short of the target where
-# the value is still positive; none before the first failed claim), a disturbance
+# those fresh states drawn instead from the states that the failed rollouts of the training scores
+# whose claims failed from more than 5 % visited (where the value claimed what its policy did not
+# do, e.g. a rest point short of the target where the value is still positive; none before such a
+# score), a disturbance
 # box with at most disturbance_corners corners adding them to the disturbance actor's action in the
 # targets' min over d and in the one the control actor ascends (critic=value; the worst case of a
 # control-affine system lies on them, so the value and the control learn against it, not against
