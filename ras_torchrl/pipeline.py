@@ -41,7 +41,7 @@ from .verification.claims import evaluate_claims
 from .verification.falsifier import GradientSettings
 from .verification.grid_reference import grid_sets, learned_values_on_grid
 from .verification.policy_gap import CORNERS_OVERRIDES, actor_limits_the_set, lookahead_networks, policy_gap
-from .verification.set_quality import SetEvaluator
+from .verification.set_quality import MAX_FAILURES, SetEvaluator
 from .verification.tubes import certify_tubes, summarize_tubes
 
 log = logging.getLogger(__name__)
@@ -181,7 +181,8 @@ class Pipeline:
     def set_evaluator(self, stage: str, h_nets=None) -> SetEvaluator:
         """The training score of ``stage`` (its best checkpoint and stop rule): rollouts of
         ``eval.train_steps`` steps, or of the evaluation's own horizon ``eval.steps`` where that is
-        null, so that a reach the evaluation counts is not a failure while training."""
+        null, so that a reach the evaluation counts is not a failure while training. It keeps the
+        states of its failed claims only for a stage that draws on them (``failure_share``)."""
         ev = self.cfg.eval
         steps = ev.steps if ev.train_steps is None else ev.train_steps
         return SetEvaluator(
@@ -193,6 +194,7 @@ class Pipeline:
             n_states=ev.train_states,
             steps=steps,
             seed=self.cfg.seed,
+            max_failures=MAX_FAILURES if self.cfg.algo.stages[stage].failure_share else 0,
         )
 
     def train_stage(self, stage: str, logger, time_limit: float | None = None) -> None:

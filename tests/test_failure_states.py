@@ -6,7 +6,7 @@ from envs import get_problem
 from ras_torchrl.data import TRANSITION_KEYS
 from ras_torchrl.networks import StageNetworks
 from ras_torchrl.trainer import FAILURE_POOL, StageTrainer
-from ras_torchrl.verification.set_quality import TRUSTED_SUCCESS, SetEvaluator
+from ras_torchrl.verification.set_quality import MAX_FAILURES, TRUSTED_SUCCESS, SetEvaluator
 from tests.test_resume import algo
 
 NET = {"critic": "value", "actor_hidden": [16], "critic_hidden": [32], "activation": "silu"}
@@ -33,7 +33,7 @@ def test_a_score_whose_claims_hold_but_for_a_few_feeds_no_failures():
     """Failed claims are kept only where more than ``1 - TRUSTED_SUCCESS`` of the claims failed: a
     few failed starts at the boundary of a set whose claims hold are not replayed."""
     p = get_problem("double_integrator")
-    evaluator = SetEvaluator(p, "V", 0.0)
+    evaluator = SetEvaluator(p, "V", 0.0, max_failures=MAX_FAILURES)
     states = p.sample(10 * 100, generator=torch.Generator().manual_seed(0)).reshape(10, 100, 2)
     gen = torch.Generator().manual_seed(0)
     few = int((1 - TRUSTED_SUCCESS) * 100)
@@ -54,7 +54,7 @@ def test_a_batch_draws_its_failure_share_from_the_failed_states(tmp_path):
     cfg = algo(20, False, uniform=0.5)
     cfg.stages.H.failure_share = 0.5
     cfg.train.eval_interval = 10
-    evaluator = SetEvaluator(p, "H", 0.0, n_states=64, steps=20)
+    evaluator = SetEvaluator(p, "H", 0.0, n_states=64, steps=20, max_failures=MAX_FAILURES)
     trainer = StageTrainer(p, "H", cfg, tmp_path, seed=0, evaluator=evaluator)
     sentinel = torch.tensor([[0.123, -0.456]])
     trainer.train()
@@ -90,3 +90,17 @@ def test_the_failed_states_resume_with_the_stage(tmp_path):
     trainer.save("last")
     resumed = StageTrainer(p, "H", cfg, tmp_path, seed=0, resume=True)
     torch.testing.assert_close(resumed.failures, trainer.failures)
+
+
+def test_a_stage_keeps_the_failed_states_only_where_it_draws_on_them(tmp_path):
+    """The pipeline's training score gathers failed states for a stage with ``failure_share`` > 0
+    only: at the default (0) it spends no work on them."""
+    from ras_torchrl.pipeline import Pipeline
+    from tests.test_pipeline import compose
+
+    base = ["stage=H", "env=double_integrator", "tuned=ddpg_custom", "eval.grid_reference=false"]
+    pipeline = Pipeline(compose(base), get_problem("double_integrator"), tmp_path / "off")
+    assert pipeline.set_evaluator("V").max_failures == 0
+    cfg = compose([*base, "algo.stages.V.failure_share=0.25"])
+    on = Pipeline(cfg, get_problem("double_integrator"), tmp_path / "on")
+    assert on.set_evaluator("V").max_failures > 0

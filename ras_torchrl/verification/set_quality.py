@@ -22,6 +22,9 @@ from ..targets import transform_hg
 #: the set to be trusted: the evaluation warns below it (:func:`ras_torchrl.report.precision_warning`),
 #: and a training score whose claims fail more often feeds its failures to the batches
 TRUSTED_SUCCESS = 0.95
+#: how many states of a score's failed rollouts a stage that draws on them keeps
+#: (``algo.stages.<S>.failure_share > 0``; :attr:`SetEvaluator.failures`)
+MAX_FAILURES = 8192
 
 
 # ----------------------------------------------------------------- helpers
@@ -61,7 +64,8 @@ class SetEvaluator:
         reference: a tabular solution (2-D and 3-D problems).
         h_nets: stage V: the stage-H networks (for ``pi_RAS``).
         n_states, steps: rollout sample size and horizon.
-        max_failures: how many states of the failed rollouts :attr:`failures` keeps.
+        max_failures: how many states of the failed rollouts :attr:`failures` keeps (0: none, and
+            no work spent on them).
 
     After each call, :attr:`failures` holds states (``(N, n)``, inside the constraint set) that the
     rollouts whose claim failed visited, where more than ``1 - TRUSTED_SUCCESS`` of the claims
@@ -81,7 +85,7 @@ class SetEvaluator:
         n_states: int = 1000,
         steps: int = 200,
         seed: int = 0,
-        max_failures: int = 8192,
+        max_failures: int = 0,
     ):
         self.problem, self.stage, self.hg_threshold = problem, stage_record(stage), float(hg_threshold)
         self.reference, self.h_nets = reference, h_nets
@@ -115,7 +119,7 @@ class SetEvaluator:
         the rollouts marked ``failed`` (``(B,)``) visited, drawn uniformly, if more than
         ``1 - TRUSTED_SUCCESS`` of the ``claimed`` starts failed (else ``None``)."""
         self.failures = None
-        if int(failed.sum()) <= (1 - TRUSTED_SUCCESS) * claimed:
+        if not self.max_failures or int(failed.sum()) <= (1 - TRUSTED_SUCCESS) * claimed:
             return
         x = states[:, failed].reshape(-1, states.shape[-1])
         x = x[self.problem.safety_margin(x) > 0]
