@@ -34,7 +34,7 @@ from .logger import make_logger
 from .policy import SwitchingPolicy
 from .report import precision_warning, write_report
 from .stages import STAGES
-from .trainer import StageTrainer, check_resumable
+from .trainer import StageTrainer, check_resumable, fresh_states
 from .verification.best_response import BestResponseSettings
 from .verification.certify import certify, summarize
 from .verification.claims import evaluate_claims
@@ -182,7 +182,7 @@ class Pipeline:
         """The training score of ``stage`` (its best checkpoint and stop rule): rollouts of
         ``eval.train_steps`` steps, or of the evaluation's own horizon ``eval.steps`` where that is
         null, so that a reach the evaluation counts is not a failure while training. It keeps the
-        states of its failed claims only for a stage that draws on them (``failure_share``)."""
+        states of its failed claims only for a stage whose batches draw on them (``failure_share``)."""
         ev = self.cfg.eval
         steps = ev.steps if ev.train_steps is None else ev.train_steps
         return SetEvaluator(
@@ -194,7 +194,7 @@ class Pipeline:
             n_states=ev.train_states,
             steps=steps,
             seed=self.cfg.seed,
-            max_failures=MAX_FAILURES if self.cfg.algo.stages[stage].failure_share else 0,
+            max_failures=MAX_FAILURES if fresh_states(self.cfg.algo, stage)[1] else 0,
         )
 
     def train_stage(self, stage: str, logger, time_limit: float | None = None) -> None:

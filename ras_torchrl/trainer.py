@@ -58,6 +58,16 @@ def check_resumable(ckpt: dict, cfg: DictConfig, stage: str) -> None:
         )
 
 
+def fresh_states(algo_cfg, stage: str) -> tuple[int, int]:
+    """How many states of each batch of ``stage`` are drawn fresh over the box
+    (``uniform_fraction``; none for a Q critic, which learns from stored transitions only), and how
+    many of those come from the states of failed claims (``failure_share``)."""
+    stage_cfg = algo_cfg.stages[stage]
+    share = stage_cfg.uniform_fraction if algo_cfg.critic == "value" else 0.0
+    uniform = int(round(share * int(stage_cfg.batch_size)))
+    return uniform, int(round(stage_cfg.failure_share * uniform))
+
+
 class StageTrainer:
     """Trains one stage and keeps its checkpoints in ``run_dir/checkpoints/{stage}_{last,best}.pt``.
 
@@ -122,17 +132,14 @@ class StageTrainer:
         )
         self.policy = make_exploration_policy(self.env, self.nets.control, self.nets.disturbance, col.sigma)
         batch_size = int(self.stage_cfg.batch_size)
-        #: states of each batch drawn fresh over the box (``uniform_fraction``), the rest replayed; a
-        #: Q critic learns from stored transitions only
-        share = self.stage_cfg.uniform_fraction if cfg.critic == "value" else 0.0
-        if share != self.stage_cfg.uniform_fraction:
+        if cfg.critic != "value" and self.stage_cfg.uniform_fraction:
             log.info("stage %s: algo.critic=q learns from replayed transitions only (no fresh states)", stage)
-        self.uniform = int(round(share * batch_size))
+        #: states of each batch drawn fresh over the box, the rest replayed, and of those fresh
+        #: states the ones drawn from ``failures`` (the states that the failed claims of the
+        #: training scores visited, :meth:`add_failures`)
+        self.uniform, self.n_failures = fresh_states(cfg, stage)
         #: ``uniform_pool > 1``: the online critic's value, which ranks the fresh draws
         self.boundary_value = self.nets.value() if self.stage_cfg.uniform_pool > 1 else None
-        #: ``failure_share``: that share of the fresh states drawn from ``failures``, the states
-        #: that the failed claims of the training scores visited (:meth:`add_failures`)
-        self.n_failures = int(round(self.stage_cfg.failure_share * self.uniform))
         self.failures: torch.Tensor | None = None
         self.buffer = make_replay_buffer(cfg.replay_buffer.size, batch_size - self.uniform, self.device)
         self.callbacks = stage_callbacks(cfg.train, evaluator, logger, progress, time_limit)

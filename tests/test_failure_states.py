@@ -93,14 +93,17 @@ def test_the_failed_states_resume_with_the_stage(tmp_path):
 
 
 def test_a_stage_keeps_the_failed_states_only_where_it_draws_on_them(tmp_path):
-    """The pipeline's training score gathers failed states for a stage with ``failure_share`` > 0
-    only: at the default (0) it spends no work on them."""
+    """The pipeline's training score gathers failed states only for a stage whose batches draw on
+    them: stage V at the user default, not stage H (``failure_share`` 0), not a stage V with
+    ``failure_share`` 0, and not the paper's tuned stage V, which has no fresh states."""
     from ras_torchrl.pipeline import Pipeline
     from tests.test_pipeline import compose
 
-    base = ["stage=H", "env=double_integrator", "tuned=ddpg_custom", "eval.grid_reference=false"]
-    pipeline = Pipeline(compose(base), get_problem("double_integrator"), tmp_path / "off")
-    assert pipeline.set_evaluator("V").max_failures == 0
-    cfg = compose([*base, "algo.stages.V.failure_share=0.25"])
-    on = Pipeline(cfg, get_problem("double_integrator"), tmp_path / "on")
-    assert on.set_evaluator("V").max_failures > 0
+    base = ["stage=H", "env=double_integrator", "eval.grid_reference=false"]
+    problem = get_problem("double_integrator")
+    user = Pipeline(compose([*base, "tuned=ddpg_custom"]), problem, tmp_path / "user")
+    assert user.set_evaluator("V").max_failures > 0
+    assert user.set_evaluator("H").max_failures == 0
+    off = compose([*base, "tuned=ddpg_custom", "algo.stages.V.failure_share=0"])
+    assert Pipeline(off, problem, tmp_path / "off").set_evaluator("V").max_failures == 0
+    assert Pipeline(compose(base), problem, tmp_path / "tuned").set_evaluator("V").max_failures == 0

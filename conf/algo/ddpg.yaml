@@ -74,8 +74,7 @@ replay_buffer:
 # those fresh states drawn instead from the states that the failed rollouts of the training scores
 # whose claims failed from more than 5 % visited (where the value claimed what its policy did not
 # do, e.g. a rest point short of the target where the value is still positive; none before such a
-# score; 0, the default: none, as it cost the sets of problems whose claims recover by themselves:
-# docs/ablations.md, "Failed claims in the batches"), a disturbance
+# score; 0: none; docs/ablations.md, "Failed claims in the batches"), a disturbance
 # box with at most disturbance_corners corners adding them to the disturbance actor's action in the
 # targets' min over d and in the one the control actor ascends (critic=value; the worst case of a
 # control-affine system lies on them, so the value and the control learn against it, not against
@@ -118,7 +117,7 @@ stages:
     target_fraction: 0.1
     uniform_fraction: 0.5
     uniform_pool: 4
-    failure_share: 0.0
+    failure_share: 0.25
     disturbance_corners: 0
     retry_gammas: [0.95]
     target_steps: 4
