@@ -119,7 +119,7 @@ stages:
     uniform_pool: 4
     failure_share: 0.25
     disturbance_corners: 0
-    retry_gammas: [0.95]
+    retry_gammas: []
     target_steps: 4
     network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null, corners: null}
   RA:
@@ -133,7 +133,7 @@ stages:
     uniform_pool: 4
     failure_share: 0.0
     disturbance_corners: 0
-    retry_gammas: [0.95]
+    retry_gammas: []
     target_steps: 4
     network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null, corners: null}
 train:
