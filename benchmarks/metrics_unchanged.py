@@ -3,7 +3,8 @@
 Runs the reference runs at a base commit (a git worktree) and at the working tree, one thread
 each, and compares their ``metrics.json`` key by key with exact equality (wall-clock seconds and
 checkpoint paths left out). The reference runs: ``stage=all experiment=quick`` for every built-in
-problem, and the double integrator's default ``stage=all`` (``--no-default`` skips it: ~8 min).
+problem and for the double integrator at the user default (``tuned=ddpg_custom``), and the double
+integrator's default ``stage=all`` (``--no-default`` skips it: ~8 min).
 
     python benchmarks/metrics_unchanged.py --base 63bc5a7 [--out /tmp/unchanged] [--no-default]
     python benchmarks/metrics_unchanged.py --compare BASE_RUN_DIR NEW_RUN_DIR   # two run dirs
@@ -25,6 +26,8 @@ ROOT = Path(__file__).resolve().parents[1]
 RUNS = {
     f"quick_{env}": ["experiment=quick", f"env={env}"] for env in ("double_integrator", "harvester", "vtol")
 }
+#: the user default's path (k-step targets, fresh and failed states), which the tuned files pin off
+RUNS["quick_custom_double_integrator"] = ["experiment=quick", "env=double_integrator", "tuned=ddpg_custom"]
 DEFAULT = {"default_double_integrator": ["env=double_integrator"]}
 COMMON = ["stage=all", "threads=1", "logger=csv", "progress_bar=false"]
 

@@ -26,6 +26,7 @@ critic's ``n`` members (twin critics for 2, see :mod:`ras_torchrl.networks`).
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 
 import torch
@@ -46,6 +47,17 @@ LOSS_FUNCTIONS = ("l2", "l1", "smooth_l1")
 
 def _tuple(key: NestedKey) -> tuple:
     return (key,) if isinstance(key, str) else tuple(key)
+
+
+def swap_slots(params: TensorDictParams, module: torch.nn.Module) -> list:
+    """``(entries, name, tensor)`` for each leaf of ``params``: the ``_parameters`` or ``_buffers``
+    dict of ``module``'s submodule that holds it, its name there, and the tensor to put in."""
+    slots = []
+    for key, tensor in params.flatten_keys(".").items():
+        path, _, name = key.rpartition(".")
+        sub = module.get_submodule(path)
+        slots.append((sub._parameters if name in sub._parameters else sub._buffers, name, tensor))
+    return slots
 
 
 def reverse_gradient(x: torch.Tensor) -> torch.Tensor:
@@ -134,6 +146,8 @@ class MaxMinDDPGLoss(LossModule):
         self.target_steps = int(target_steps)
         #: the actors' pre-activations are held within this bound (``saturation_penalty``); None: free
         self.saturation_bound = saturation_bound
+        #: per network, the slots through which :meth:`_target` swaps its target parameters in
+        self._target_slots: dict[str, list] = {}
         #: candidate actions (critic="value"): the corners of each box with at most ``corners`` of
         #: them, besides the target actors' actions (buffers: they move with the loss's device)
         self.register_buffer(
@@ -169,12 +183,35 @@ class MaxMinDDPGLoss(LossModule):
 
     # ----------------------------------------------------------------- pieces
     # The online modules hold the online parameters (shared with ``*_params``); only the target
-    # networks need ``to_module``, which is the expensive part of a functional call.
+    # networks need swapping in, :meth:`_target`.
+    @contextlib.contextmanager
+    def _target(self, name: str):
+        """Network ``name`` (``"control_actor"``, ``"disturbance_actor"``, ``"critic"``) with its
+        target parameters, for the block. What ``target_<name>_params.to_module`` does, through
+        slots found once (``to_module`` costs about 0.1 ms a call; these targets make up to nine
+        calls an update); moving the loss (``_apply``) finds them again."""
+        slots = self._target_slots.get(name)
+        if slots is None:
+            params = getattr(self, f"target_{name}_params")
+            slots = self._target_slots[name] = swap_slots(params, getattr(self, name))
+        online = [entries[key] for entries, key, _ in slots]
+        for entries, key, tensor in slots:
+            entries[key] = tensor
+        try:
+            yield
+        finally:
+            for (entries, key, _), tensor in zip(slots, online):
+                entries[key] = tensor
+
+    def _apply(self, *args, **kwargs):
+        self._target_slots = {}
+        return super()._apply(*args, **kwargs)
+
     def _act(self, x: torch.Tensor, which: str, target: bool = False) -> torch.Tensor:
         module = getattr(self, f"{which}_actor")
         if not target:
             return module.module(x)
-        with getattr(self, f"target_{which}_actor_params").to_module(module):
+        with self._target(f"{which}_actor"):
             return module.module(x)
 
     def _act_preactivated(self, x: torch.Tensor, which: str) -> tuple[torch.Tensor, torch.Tensor | None]:
@@ -195,7 +232,7 @@ class MaxMinDDPGLoss(LossModule):
         args = (x, u, d) if self.critic_type == "q" else (x,)
         if not target:
             return self.critic.module.heads(*args)
-        with self.target_critic_params.to_module(self.critic):
+        with self._target("critic"):
             return self.critic.module.heads(*args)
 
     def _next_values(self, td: TensorDictBase) -> torch.Tensor:
@@ -220,7 +257,7 @@ class MaxMinDDPGLoss(LossModule):
         """``max_u min_d W'(f(x, u, d))``, every head, over the candidates ``u`` in ``{pi_u'(x)} +
         control corners`` and ``d`` in ``{pi_d'(x)} + disturbance corners`` (:func:`candidate_game`:
         the actors' play is one of them; ``StageNetworks.control_policy`` plays the winner)."""
-        with self.target_critic_params.to_module(self.critic):
+        with self._target("critic"):
             _, w = candidate_game(
                 self.problem,
                 lambda nxt: combine_members(self.critic.module.heads(nxt).transpose(-1, -2)).squeeze(-1),

@@ -639,3 +639,41 @@ def test_the_saturation_bound_leaves_a_frozen_control_alone():
     x = p.sample(64, generator=torch.Generator().manual_seed(0))
     free = MaxMinDDPGLoss(*args)
     assert loss.loss_actor(batch(p, x)) > free.loss_actor(batch(p, x)) + 30
+
+
+def test_target_networks_play_their_own_parameters_and_give_the_online_ones_back():
+    """``_target`` puts a network's target parameters in for a block, as ``to_module`` does: after a
+    change of the target parameters, after ``load_state_dict`` and after moving the loss
+    (``double``), the target actors and critic compute with them, and the online ones are back after."""
+    torch.manual_seed(0)
+    p = get_problem("double_integrator")
+    nets = StageNetworks(p, {"critic": "value", **NET})
+    loss = MaxMinDDPGLoss(nets.control, nets.disturbance, nets.critic, TargetRule("H"), p, "value")
+    x = p.sample(64, generator=torch.Generator().manual_seed(1))
+
+    def check(x):
+        for which in ("control", "disturbance"):
+            params, module = getattr(loss, f"target_{which}_actor_params"), getattr(loss, f"{which}_actor")
+            with params.to_module(module):
+                expected = module.module(x)
+            online = module.module(x)
+            assert not torch.allclose(expected, online)
+            torch.testing.assert_close(loss._act(x, which, target=True), expected, rtol=0, atol=0)
+            torch.testing.assert_close(module.module(x), online, rtol=0, atol=0)
+        with loss.target_critic_params.to_module(loss.critic):
+            expected = loss.critic.module.heads(x)
+        assert not torch.allclose(expected, loss.critic.module.heads(x))
+        torch.testing.assert_close(loss._critic_heads(x, None, None, target=True), expected, rtol=0, atol=0)
+
+    with torch.no_grad():
+        for name in ("control_actor", "disturbance_actor", "critic"):
+            getattr(loss, f"target_{name}_params").apply_(
+                lambda t: t.add_(0.1 * torch.randn_like(t)) if t.is_floating_point() else t
+            )
+        loss._act(x, "control", target=True)  # the slots are found
+        check(x)
+        state = {k: v + 0.05 if v.is_floating_point() else v for k, v in loss.state_dict().items()}
+        loss.load_state_dict(state)
+        check(x)
+        loss.double()
+        check(x.double())
