@@ -98,7 +98,8 @@ class Evaluation(Callback):
             metrics = {**self.evaluator(trainer.nets), "gamma": trainer.gamma}
         trainer.nets.train()
         trainer.last_metrics = metrics
-        trainer.add_failures(getattr(self.evaluator, "failures", None))
+        ev = self.evaluator
+        trainer.add_failures(getattr(ev, "failures", None), getattr(ev, "failure_bounds", None))
         trainer.callbacks.on_evaluate(trainer, metrics)
 
 
