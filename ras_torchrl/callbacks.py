@@ -98,8 +98,7 @@ class Evaluation(Callback):
             metrics = {**self.evaluator(trainer.nets), "gamma": trainer.gamma}
         trainer.nets.train()
         trainer.last_metrics = metrics
-        ev = self.evaluator
-        trainer.add_failures(getattr(ev, "failures", None), getattr(ev, "failure_bounds", None))
+        trainer.add_failures(getattr(self.evaluator, "failures", None))
         trainer.callbacks.on_evaluate(trainer, metrics)
 
 

@@ -147,8 +147,6 @@ class StageCheckpoint:
     #: ``algo.stages.<S>.failure_share``: the states of failed claims its batches draw from
     #: (``None``: none)
     failures: torch.Tensor | None = None
-    #: ``algo.stages.<S>.failure_bound``: what each of ``failures``' rollouts realised from it
-    failure_bounds: torch.Tensor | None = None
 
     _COUNTERS = ("updates", "frames", "train_seconds")
 

@@ -64,7 +64,6 @@ class StageConfig:
     uniform_fraction: float = 0.0
     uniform_pool: int = 1
     failure_share: float = 0.0
-    failure_bound: bool = False
     disturbance_corners: int = 0
     retry_gammas: list[float] = field(default_factory=list)
     target_steps: int = 1
@@ -435,12 +434,6 @@ def validate_ddpg(algo: DictConfig) -> None:
         _at_least({f"algo.stages.{name}.uniform_pool": s.uniform_pool}, 1)
         if not 0 <= s.failure_share < 1:
             raise ValueError(f"algo.stages.{name}.failure_share must be in [0, 1), got {s.failure_share}")
-        if s.failure_bound and not (s.failure_share and s.uniform_fraction):
-            raise ValueError(
-                f"algo.stages.{name}.failure_bound caps the targets of the failed claims' states, which "
-                f"a batch holds only with failure_share > 0 and uniform_fraction > 0 (got "
-                f"{s.failure_share} and {s.uniform_fraction})"
-            )
         _at_least({f"algo.stages.{name}.disturbance_corners": s.disturbance_corners}, 0)
         _at_least({f"algo.stages.{name}.target_steps": s.target_steps}, 1)
         if s.gamma is not None and not 0.0 < s.gamma < 1.0:

@@ -38,8 +38,6 @@ TRANSITION_KEYS = (
 #: stage V: the frozen stage-H value ``H(x)`` of each stored state, labelled once when it enters the
 #: buffer (:func:`transitions`), so the loss does not run the stage-H network on every sample
 H_VALUE = ("control", "info", "h_value")
-#: stage-V/RA fresh states from failed claims: the value their rollout realised (+inf elsewhere)
-FAILURE_BOUND = ("control", "info", "failure_bound")
 
 
 class TargetMixSampler:

@@ -38,7 +38,7 @@ from torchrl.objectives.utils import distance_loss, hold_out_net
 
 from envs import Problem
 
-from .data import FAILURE_BOUND, H_VALUE
+from .data import H_VALUE
 from .networks import Actor, box_corners, candidate_game, combine_members, saturation_penalty
 from .targets import TargetRule, bellman_target
 
@@ -101,7 +101,6 @@ class MaxMinDDPGLoss(LossModule):
         target_margin: NestedKey = ("control", "info", "target_margin")
         safety_margin: NestedKey = ("control", "info", "safety_margin")
         h_value: NestedKey = H_VALUE  # stage V, optional: H(x) labelled in the buffer
-        failure_bound: NestedKey = FAILURE_BOUND  # optional: a cap on the targets (failed claims)
         priority: NestedKey = "td_error"
         priority_weight: NestedKey = "priority_weight"
 
@@ -289,22 +288,6 @@ class MaxMinDDPGLoss(LossModule):
             )
         return value
 
-    def path_values(self, states: torch.Tensor) -> torch.Tensor:
-        """The stage's backup along stored paths ``states`` ``[T + 1, B, n]`` and nothing after
-        them, ``[T + 1, B]``: ``y_t = min(avoid_t, max(reach_t, disc(y_{t+1})))`` from ``y_{T+1} =
-        -inf``, what the policies that made the paths realised from each of their states within
-        the horizon (a failed claim's cap, ``algo.stages.<S>.failure_bound``)."""
-        p = self.problem
-        flat = states.reshape(-1, states.shape[-1])
-        margins = self.rule(flat, p.target_margin(flat), p.safety_margin(flat))
-        avoid, reach = (t.reshape(states.shape[:-1]) for t in margins)
-        value = torch.full_like(avoid[0], -torch.inf)
-        out = torch.empty_like(avoid)
-        for t in range(len(states) - 1, -1, -1):
-            value = bellman_target(avoid[t], reach[t], value, self.gamma, self.rule.undiscounted)
-            out[t] = value
-        return out
-
     def values(self, td: TensorDictBase) -> torch.Tensor:
         """The online critic at the batch, ``[B, 1, members, heads]``: ``Q(x, u, d)`` of the stored
         actions, or ``V(x)`` (the last head is the set's value; a two-head critic's first is the
@@ -322,9 +305,6 @@ class MaxMinDDPGLoss(LossModule):
         k = self.tensor_keys
         with torch.no_grad():
             targets = self.targets(td)
-            bound = td.get(k.failure_bound, None)
-            if bound is not None:  # a failed claim's state: no more than its rollout realised
-                targets = torch.minimum(targets, bound[..., None])
         preds = self.values(td)  # [*B, members, heads]
         targets = targets.unsqueeze(-2).expand_as(preds)
         pred, target = preds[..., -1], targets[..., -1]

@@ -28,8 +28,6 @@ from envs import Problem
 from .callbacks import Evaluator, out_of_patience, stage_callbacks
 from .checkpoint import StageCheckpoint, load_buffer, load_checkpoint, save_buffer, stage_checkpoint_path
 from .data import (
-    FAILURE_BOUND,
-    TRANSITION_KEYS,
     make_collector,
     make_env,
     make_exploration_policy,
@@ -143,12 +141,8 @@ class StageTrainer:
         #: ``uniform_pool > 1``: the online critic's value, which ranks the fresh draws
         self.boundary_value = self.nets.value() if self.stage_cfg.uniform_pool > 1 else None
         self.failures: torch.Tensor | None = None
-        #: ``failure_bound``: what each failed claim's rollout realised from its state in ``failures``
-        self.failure_bounds: torch.Tensor | None = None
         self.buffer = make_replay_buffer(cfg.replay_buffer.size, batch_size - self.uniform, self.device)
         self.callbacks = stage_callbacks(cfg.train, evaluator, logger, progress, time_limit)
-        if self.stage_cfg.failure_bound and self.n_failures and hasattr(evaluator, "bound"):
-            evaluator.bound = self.loss.path_values
         self.updates, self.frames, self.train_seconds = 0, 0, 0.0
         self.best_score, self.done = -float("inf"), False
         self.best_at = 0  #: the update of the best checkpoint (callbacks.BestCheckpoint)
@@ -291,27 +285,16 @@ class StageTrainer:
         if n_failures:
             drawn = torch.randint(len(self.failures), (n_failures,), device=self.failures.device)
             parts.append(state_frames(self.problem, self.failures[drawn].to(self.device), h_value))
-            if self.failure_bounds is not None:  # the failed claims' caps; none elsewhere
-                for part in parts[:-1]:
-                    part.set(FAILURE_BOUND, torch.full_like(part.get(TRANSITION_KEYS[3]), torch.inf))
-                parts[-1].set(FAILURE_BOUND, self.failure_bounds[drawn].to(self.device)[:, None])
         return torch.cat(parts)
 
-    def add_failures(self, states: torch.Tensor | None, bounds: torch.Tensor | None = None) -> None:
+    def add_failures(self, states: torch.Tensor | None) -> None:
         """A training score's failed claims (``None``: it fed none): ``failures`` gathers those of
         every score that fed any, the newest ``FAILURE_POOL`` states, so a rest point stays in the
         batches after the set has shrunk back from it (the policies keep finding new ones, and the
         set grows back in where one is dropped). Their targets are the Bellman targets wherever
-        they lie, capped by ``bounds`` (``failure_bound``), what each state's rollout realised."""
+        they lie."""
         if states is None or not self.n_failures:
             return
-        if bounds is not None or self.failure_bounds is not None:  # no cap: +inf
-            old = self.failure_bounds
-            if old is None and self.failures is not None:
-                old = torch.full((len(self.failures),), torch.inf, device=self.failures.device)
-            new = torch.full((len(states),), torch.inf, device=states.device) if bounds is None else bounds
-            caps = new if old is None else torch.cat([new, old.to(new.device)])
-            self.failure_bounds = caps[:FAILURE_POOL]
         pool = states if self.failures is None else torch.cat([states, self.failures])
         self.failures = pool[:FAILURE_POOL]
 
@@ -378,7 +361,6 @@ class StageTrainer:
             retries=self.retries,
             retry_start=self.retry_start,
             failures=self.failures,
-            failure_bounds=self.failure_bounds,
         )
 
     def save(self, which: str = "last") -> Path:
@@ -415,7 +397,7 @@ class StageTrainer:
                 "use another hydra.run.dir"
             )
         self.retries, self.retry_start = record.retries, record.retry_start
-        self.failures, self.failure_bounds = record.failures, record.failure_bounds
+        self.failures = record.failures
         self._set_gamma()
         loaded = self.exact_resume and load_buffer(self.buffer, self._buffer_dir(), self.updates)
         if self.exact_resume and not loaded:

@@ -3,14 +3,11 @@
 import torch
 
 from envs import get_problem
-from ras_torchrl.data import FAILURE_BOUND, TRANSITION_KEYS
-from ras_torchrl.loss import MaxMinDDPGLoss
+from ras_torchrl.data import TRANSITION_KEYS
 from ras_torchrl.networks import StageNetworks
-from ras_torchrl.targets import TargetRule
 from ras_torchrl.trainer import FAILURE_POOL, StageTrainer
 from ras_torchrl.verification.set_quality import MAX_FAILURES, TRUSTED_SUCCESS, SetEvaluator
 from tests.test_resume import algo
-from tests.test_rl import batch
 
 NET = {"critic": "value", "actor_hidden": [16], "critic_hidden": [32], "activation": "silu"}
 
@@ -110,63 +107,3 @@ def test_a_stage_keeps_the_failed_states_only_where_it_draws_on_them(tmp_path):
     off = compose([*base, "tuned=ddpg_custom", "algo.stages.V.failure_share=0"])
     assert Pipeline(off, problem, tmp_path / "off").set_evaluator("V").max_failures == 0
     assert Pipeline(compose(base), problem, tmp_path / "tuned").set_evaluator("V").max_failures == 0
-
-
-def test_a_failed_path_realises_the_stages_backup_along_it_and_nothing_after():
-    """``path_values``: ``y_t = min(avoid_t, max(reach_t, disc(y_{t+1})))`` from ``-inf`` after the
-    path's end, so a path resting outside ``T`` realises its own margins (below 0) where the critic
-    may still claim more, and one that enters ``T`` at step ``s`` realises ``gamma^s g`` (margin form)."""
-    p = get_problem("double_integrator")
-    nets = StageNetworks(p, NET, init_value=5.0)
-    loss = MaxMinDDPGLoss(nets.control, nets.disturbance, nets.critic, TargetRule("RA"), p, "value", 0.9)
-    rest = torch.tensor([[-1.5, 0.0]]).expand(30, 1, 2)  # at rest outside T, inside C
-    y = loss.path_values(rest)
-    g, l = p.target_margin(rest[0]), p.safety_margin(rest[0])
-    assert float(g) < 0 < float(l)
-    torch.testing.assert_close(y, torch.minimum(g, l).expand(30, 1))
-    x_target = p.sample(4000, generator=torch.Generator().manual_seed(0))
-    x_target = x_target[(p.target_margin(x_target) > 0) & (p.safety_margin(x_target) > 0)][:1]
-    path = torch.cat([rest[:5], x_target.expand(1, 1, 2)])  # enters T at step 5
-    y = loss.path_values(path)
-    expected = 0.9**5 * torch.minimum(p.target_margin(x_target), p.safety_margin(x_target))
-    torch.testing.assert_close(y[0], torch.minimum(expected, l))
-
-
-def test_a_capped_failed_claim_caps_its_target_and_comes_from_the_first_half_of_its_path():
-    """``failure_bound``: the evaluator keeps, with each state of the first half of a failed path,
-    what the path realised from it (``bound``), and the loss's target at a state is at most its
-    cap, which a batch carries at ``FAILURE_BOUND``."""
-    p = get_problem("double_integrator")
-    evaluator = SetEvaluator(p, "RA", 0.0, max_failures=MAX_FAILURES)
-    steps = torch.arange(11.0)[:, None, None].expand(11, 50, 2) * 0.01  # x = 0.01 t: t is readable
-    evaluator.bound = lambda paths: paths[..., 0] + 100.0  # the cap names the state's step
-    evaluator.keep_failures(steps.clone(), torch.ones(50, dtype=torch.bool), 50, torch.Generator())
-    assert evaluator.failures is not None and (evaluator.failures[:, 0] <= 0.05 + 1e-6).all()
-    torch.testing.assert_close(evaluator.failure_bounds, evaluator.failures[:, 0] + 100.0)
-
-    torch.manual_seed(0)
-    nets = StageNetworks(p, NET, init_value=5.0)
-    loss = MaxMinDDPGLoss(nets.control, nets.disturbance, nets.critic, TargetRule("RA"), p, "value", 0.9)
-    x = p.sample(64, generator=torch.Generator().manual_seed(2))
-    td = batch(p, x)
-    free = loss.loss_value(td.clone())[1]["target_value"]
-    td.set(FAILURE_BOUND, torch.full((64, 1), -7.0))
-    assert float(loss.loss_value(td)[1]["target_value"]) == -7.0 < float(free)
-
-
-def test_a_capped_pool_caps_only_its_own_states_and_pads_an_uncapped_one(tmp_path):
-    """With ``failure_bound`` the batch's failed-claim states carry their caps and every other state
-    ``+inf``; a pool gathered before the caps (a resumed stage) gets ``+inf`` for its old states."""
-    p = get_problem("double_integrator")
-    cfg = algo(4, False, uniform=0.5)
-    cfg.stages.H.failure_share, cfg.stages.H.failure_bound = 0.5, True
-    trainer = StageTrainer(p, "H", cfg, tmp_path, seed=0)
-    trainer.train()  # fills the replay buffer (no evaluator: no pool)
-    trainer.add_failures(torch.zeros(3, 2))  # no caps yet
-    trainer.add_failures(torch.ones(2, 2), torch.tensor([-1.0, -2.0]))
-    assert torch.equal(trainer.failure_bounds, torch.tensor([-1.0, -2.0, torch.inf, torch.inf, torch.inf]))
-    trainer.failures, trainer.failure_bounds = torch.ones(1, 2), torch.tensor([-3.0])
-    td = trainer.batch()
-    x, cap = td.get(TRANSITION_KEYS[0]).squeeze(1), td.get(FAILURE_BOUND).squeeze(1)
-    pooled = (x == 1.0).all(-1)
-    assert int(pooled.sum()) == 8 and (cap[pooled] == -3.0).all() and torch.isinf(cap[~pooled]).all()

@@ -421,7 +421,6 @@ def compose(overrides):
         ("algo.stages.H.tau=0", "algo.stages.H.tau must be in (0, 1]"),
         ("algo.stages.V.retry_gammas=[0.9,1]", "algo.stages.V.retry_gammas must each be in (0, 1)"),
         ("algo.stages.V.target_steps=0", "algo.stages.V.target_steps must be >= 1, got 0"),
-        ("algo.stages.RA.failure_bound=true", "algo.stages.RA.failure_bound caps the targets"),
         ("algo.network.activation=gelu", "unknown activation 'gelu'"),
         ("logger=wandb logger.mode=sometimes", "logger.mode must be one of"),
         ("eval.adversaries=[bang_bang,hurricane]", "unknown eval.adversaries ['hurricane']"),

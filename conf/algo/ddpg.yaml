@@ -74,10 +74,7 @@ replay_buffer:
 # those fresh states drawn instead from the states that the failed rollouts of the training scores
 # whose claims failed from more than 5 % visited (where the value claimed what its policy did not
 # do, e.g. a rest point short of the target where the value is still positive; none before such a
-# score; 0: none; docs/ablations.md, "Failed claims in the batches"), with failure_bound each of
-# those states' targets capped by the value its failed rollout realised from it (the stage's
-# backup along the rest of the stored path, nothing after it; states of the path's first half
-# only), a disturbance
+# score; 0: none; docs/ablations.md, "Failed claims in the batches"), a disturbance
 # box with at most disturbance_corners corners adding them to the disturbance actor's action in the
 # targets' min over d and in the one the control actor ascends (critic=value; the worst case of a
 # control-affine system lies on them, so the value and the control learn against it, not against
@@ -107,7 +104,6 @@ stages:
     uniform_fraction: 0.0
     uniform_pool: 1
     failure_share: 0.0
-    failure_bound: false
     disturbance_corners: 0
     retry_gammas: []
     target_steps: 1
@@ -122,7 +118,6 @@ stages:
     uniform_fraction: 0.5
     uniform_pool: 4
     failure_share: 0.25
-    failure_bound: false
     disturbance_corners: 0
     retry_gammas: []
     target_steps: 4
@@ -137,7 +132,6 @@ stages:
     uniform_fraction: 0.5
     uniform_pool: 4
     failure_share: 0.0
-    failure_bound: false
     disturbance_corners: 0
     retry_gammas: []
     target_steps: 4

@@ -72,10 +72,7 @@ class SetEvaluator:
     failed (``None`` otherwise): where the stage's value claims what its policy does not do, e.g.
     the rest point a policy stalls at while its value is still positive. The trainer draws part of
     its fresh states from them (``algo.stages.<S>.failure_share``); a set whose claims hold, but
-    for a few starts at its boundary, feeds none. With :attr:`bound` (``[T + 1, B, n]`` paths ->
-    ``[T + 1, B]``, the trainer's :meth:`~ras_torchrl.loss.MaxMinDDPGLoss.path_values`;
-    ``algo.stages.<S>.failure_bound``) the states come from the first half of each failed path
-    only, and :attr:`failure_bounds` holds what the path realised from each of them.
+    for a few starts at its boundary, feeds none.
     """
 
     def __init__(
@@ -95,8 +92,6 @@ class SetEvaluator:
         self.n_states, self.steps, self.seed = n_states, steps, seed
         self.max_failures = int(max_failures)
         self.failures: torch.Tensor | None = None
-        self.bound = None
-        self.failure_bounds: torch.Tensor | None = None
 
     def predicted(self, nets: StageNetworks, x: torch.Tensor) -> torch.Tensor:
         w = nets.value()(x).squeeze(-1)
@@ -123,26 +118,14 @@ class SetEvaluator:
         """:attr:`failures`: up to ``max_failures`` of the states inside the constraint set that
         the rollouts marked ``failed`` (``(B,)``) visited, drawn uniformly, if more than
         ``1 - TRUSTED_SUCCESS`` of the ``claimed`` starts failed (else ``None``)."""
-        self.failures = self.failure_bounds = None
+        self.failures = None
         if not self.max_failures or int(failed.sum()) <= (1 - TRUSTED_SUCCESS) * claimed:
             return
-        paths = states[:, failed]
-        bounds = None
-        if self.bound is not None:  # each state with at least half the horizon of evidence
-            half = len(paths) // 2 + 1
-            bounds = self.bound(paths)[:half].reshape(-1)
-            paths = paths[:half]
-        x = paths.reshape(-1, states.shape[-1])
-        inside = self.problem.safety_margin(x) > 0
-        x = x[inside]
+        x = states[:, failed].reshape(-1, states.shape[-1])
+        x = x[self.problem.safety_margin(x) > 0]
         if len(x) > self.max_failures:
-            drawn = torch.randperm(len(x), generator=gen, device=gen.device)[: self.max_failures].to(x.device)
-            x = x[drawn]
-            bounds = None if bounds is None else bounds[inside][drawn]
-        elif bounds is not None:
-            bounds = bounds[inside]
+            x = x[torch.randperm(len(x), generator=gen, device=gen.device)[: self.max_failures].to(x.device)]
         self.failures = x if len(x) else None
-        self.failure_bounds = bounds if len(x) else None
 
     def __call__(self, nets: StageNetworks) -> dict:
         name = self.stage.prefix
