@@ -129,6 +129,7 @@ class DDPGConfig:
     hg_threshold: float = MISSING
     reach_margin_form: bool = MISSING
     reach_scale: float = MISSING
+    value_floor: float | None = None
     network: NetworkConfig = MISSING
     critic_loss: CriticLossConfig = MISSING
     compile: bool = MISSING
@@ -405,6 +406,8 @@ def validate_ddpg(algo: DictConfig) -> None:
         )
     if not algo.reach_scale > 0:
         raise ValueError(f"algo.reach_scale must be > 0, got {algo.reach_scale}")
+    if algo.get("value_floor") is not None and not algo.value_floor > 0:
+        raise ValueError(f"algo.value_floor must be > 0 or null, got {algo.value_floor}")
     bound = algo.optim.saturation_bound
     if bound is not None and not bound > 0:
         raise ValueError(f"algo.optim.saturation_bound must be > 0 or null, got {bound}")

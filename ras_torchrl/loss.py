@@ -84,6 +84,8 @@ class MaxMinDDPGLoss(LossModule):
             control actor then ascends the same minimum (:meth:`loss_actor`).
         target_steps: ``critic="value"``: the backups of each target along the target actors'
             path (:meth:`targets`; 1: the paper's one-step target).
+        value_floor: the lowest target (< 0; ``None``: none). The backup's signs do not depend on
+            the depth of its negative values, so the sets do not either.
 
     The batch's keys are those of TorchRL's PettingZoo layout by default; ``set_keys(...)`` plugs
     in another (e.g. ``observation=("agents", "observation")``). ``loss_value`` writes each state's
@@ -132,6 +134,7 @@ class MaxMinDDPGLoss(LossModule):
         disturbance_corners: int = 0,
         target_steps: int = 1,
         saturation_bound: float | None = None,
+        value_floor: float | None = None,
     ):
         super().__init__()  # the arguments were checked with the config (ras_torchrl.config)
         self.convert_to_functional(control_actor, "control_actor", create_target_params=True)
@@ -146,6 +149,8 @@ class MaxMinDDPGLoss(LossModule):
         self.target_steps = int(target_steps)
         #: the actors' pre-activations are held within this bound (``saturation_penalty``); None: free
         self.saturation_bound = saturation_bound
+        #: the targets are raised to at least this (< 0; ``algo.value_floor``); None: free
+        self.value_floor = value_floor
         #: per network, the slots through which :meth:`_target` swaps its target parameters in
         self._target_slots: dict[str, list] = {}
         #: candidate actions (critic="value"): the corners of each box with at most ``corners`` of
@@ -286,7 +291,7 @@ class MaxMinDDPGLoss(LossModule):
             value = bellman_target(
                 avoid[..., None], reach[..., None], value, self.gamma, self.rule.undiscounted
             )
-        return value
+        return value if self.value_floor is None else value.clamp(min=self.value_floor)
 
     def values(self, td: TensorDictBase) -> torch.Tensor:
         """The online critic at the batch, ``[B, 1, members, heads]``: ``Q(x, u, d)`` of the stored

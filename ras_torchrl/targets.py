@@ -92,6 +92,14 @@ class TargetRule(nn.Module):
             return float(problem.gbar(x).max())
         return float(torch.minimum(problem.safety_margin(x), problem.target_margin(x)).min())
 
+    def largest_value(self, problem, n: int = 100_000) -> float:
+        """A bound on the stage's positive values: ``max gbar`` for H (margin form), ``reach_scale
+        max g`` for V and RA (``H_g <= g`` where positive)."""
+        x = problem.sample(n, generator=torch.Generator().manual_seed(0))
+        if self.spec.kernel:
+            return float(problem.gbar(x).max())
+        return self.reach_scale * float(problem.target_margin(x).max())
+
     def forward(
         self, x: torch.Tensor, g: torch.Tensor, l: torch.Tensor, h: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:

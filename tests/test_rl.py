@@ -677,3 +677,37 @@ def test_target_networks_play_their_own_parameters_and_give_the_online_ones_back
         check(x)
         loss.double()
         check(x.double())
+
+
+@pytest.mark.parametrize("stage", ["H", "V", "RA"])
+def test_a_value_floor_raises_the_deep_targets_and_keeps_every_sign(stage):
+    """``value_floor``: the targets are at least the floor, equal above it, and of the same sign
+    everywhere (the sets depend on the signs alone); the floor is ``-f`` times the stage's largest
+    positive value, and the critic starts no lower."""
+    from omegaconf import OmegaConf
+
+    from ras_torchrl.learner import make_networks, value_floor
+
+    torch.manual_seed(0)
+    p = get_problem("double_integrator")
+    h = Const(lambda x: x[..., 0].abs() - 0.5) if stage == "V" else None
+    rule = TargetRule(stage, h)
+    stages = {stage: {"network": {"ensemble": None}}}
+    cfg = OmegaConf.create({"value_floor": 0.5, "critic": "value", "network": NET, "stages": stages})
+    floor = value_floor(p, cfg, rule)
+    assert floor == -0.5 * rule.largest_value(p) < 0
+    nets = StageNetworks(p, {"critic": "value", **NET})
+    nn.init.normal_(nets.critic.module.net[-1].weight)
+    make = lambda f: MaxMinDDPGLoss(  # noqa: E731
+        nets.control, nets.disturbance, nets.critic, rule, p, "value", 0.9, target_steps=2, value_floor=f
+    )
+    td = batch(p, p.sample(512, generator=torch.Generator().manual_seed(4)))
+    with torch.no_grad():
+        free, floored = make(None).targets(td), make(floor).targets(td)
+    assert (free < floor).any() and (floored >= floor).all()
+    torch.testing.assert_close(floored[free >= floor], free[free >= floor])
+    assert torch.equal(floored > 0, free > 0) and torch.equal(floored < 0, free < 0)
+    assert (
+        float(make_networks(p, cfg, stage, rule).value()(td["control", "observation"][:, 0]).min())
+        >= floor - 1e-5
+    )

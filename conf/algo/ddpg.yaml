@@ -18,6 +18,11 @@ reach_margin_form: true
 # not depend on it (ras_torchrl/reachability.py, scale_reach); a reach after t steps is worth
 # gamma^t * reach_scale * g, so a larger factor keeps slow reaches above the critic's noise
 reach_scale: 1.0
+# f > 0: every stage's targets below -f times its largest positive value (max gbar in H, max g in
+# V and RA) are raised to it. The sets depend only on the signs of the values, which the floor
+# keeps; the critic then fits a range of (1 + f) times the positive one instead of the whole
+# depth of the margins. null: off
+value_floor: null
 # the widths: the smallest measured that keeps the sets and the claims of the wider ones
 # (docs/ablations.md, "Network width"); an update costs about half of one at [128, 128] / [256] x 3
 network:
