@@ -67,6 +67,7 @@ class StageConfig:
     disturbance_corners: int = 0
     retry_gammas: list[float] = field(default_factory=list)
     target_steps: int = 1
+    value_floor: float | None = None
     network: StageNetworkConfig = field(default_factory=StageNetworkConfig)
 
 
@@ -129,7 +130,6 @@ class DDPGConfig:
     hg_threshold: float = MISSING
     reach_margin_form: bool = MISSING
     reach_scale: float = MISSING
-    value_floor: float | None = None
     network: NetworkConfig = MISSING
     critic_loss: CriticLossConfig = MISSING
     compile: bool = MISSING
@@ -406,8 +406,6 @@ def validate_ddpg(algo: DictConfig) -> None:
         )
     if not algo.reach_scale > 0:
         raise ValueError(f"algo.reach_scale must be > 0, got {algo.reach_scale}")
-    if algo.get("value_floor") is not None and not algo.value_floor > 0:
-        raise ValueError(f"algo.value_floor must be > 0 or null, got {algo.value_floor}")
     bound = algo.optim.saturation_bound
     if bound is not None and not bound > 0:
         raise ValueError(f"algo.optim.saturation_bound must be > 0 or null, got {bound}")
@@ -439,6 +437,8 @@ def validate_ddpg(algo: DictConfig) -> None:
             raise ValueError(f"algo.stages.{name}.failure_share must be in [0, 1), got {s.failure_share}")
         _at_least({f"algo.stages.{name}.disturbance_corners": s.disturbance_corners}, 0)
         _at_least({f"algo.stages.{name}.target_steps": s.target_steps}, 1)
+        if s.get("value_floor") is not None and not s.value_floor > 0:
+            raise ValueError(f"algo.stages.{name}.value_floor must be > 0 or null, got {s.value_floor}")
         if s.gamma is not None and not 0.0 < s.gamma < 1.0:
             raise ValueError(f"algo.stages.{name}.gamma must be in (0, 1) or null, got {s.gamma}")
         if not all(0.0 < g < 1.0 for g in s.retry_gammas):

@@ -59,17 +59,17 @@ def stage_gamma(cfg: DictConfig, stage: str) -> float:
     return float(cfg.stages[stage].get("gamma") or cfg.gamma)
 
 
-def value_floor(problem: Problem, cfg: DictConfig, rule: TargetRule) -> float | None:
-    """The lowest target of the stage (``algo.value_floor`` times its largest positive value,
-    below 0), or ``None``."""
-    factor = cfg.get("value_floor")
+def value_floor(problem: Problem, cfg: DictConfig, stage: str, rule: TargetRule) -> float | None:
+    """The lowest target of ``stage`` (``algo.stages.<stage>.value_floor`` times its largest
+    positive value, below 0), or ``None``."""
+    factor = cfg.stages[stage].get("value_floor")
     return None if factor is None else -float(factor) * rule.largest_value(problem)
 
 
 def make_networks(problem: Problem, cfg: DictConfig, stage: str, rule: TargetRule) -> StageNetworks:
     """``pi_u``, ``pi_d`` and the critic of ``stage``, the critic starting at the rule's bound
     (no lower than the stage's floor, :func:`value_floor`)."""
-    bound, floor = rule.initial_bound(problem), value_floor(problem, cfg, rule)
+    bound, floor = rule.initial_bound(problem), value_floor(problem, cfg, stage, rule)
     return StageNetworks(problem, stage_network(cfg, stage), bound if floor is None else max(bound, floor))
 
 
@@ -91,7 +91,7 @@ def make_loss(
         disturbance_corners=int(cfg.stages[stage].disturbance_corners),
         target_steps=target_steps(cfg, stage),
         saturation_bound=cfg.optim.saturation_bound,
-        value_floor=value_floor(problem, cfg, rule),
+        value_floor=value_floor(problem, cfg, stage, rule),
     )
 
 

@@ -432,7 +432,7 @@ def compose(overrides):
         ("algo.network.ensemble=0", "algo.network.ensemble must be >= 1"),
         ("algo.critic_loss.loss_function=huber", "unknown algo.critic_loss.loss_function 'huber'"),
         ("algo.reach_scale=0", "algo.reach_scale must be > 0"),
-        ("algo.value_floor=0", "algo.value_floor must be > 0 or null, got 0"),
+        ("algo.stages.V.value_floor=0", "algo.stages.V.value_floor must be > 0 or null, got 0"),
         ("algo.network.asinh_scale=-1", "algo.network.asinh_scale must be >= 0"),
         ("algo.stages.V.network.asinh_scale=-1", "algo.stages.V.network.asinh_scale must be >= 0"),
         ("algo.stages.V.network.corners=-4", "algo.stages.V.network.corners must be >= 0"),

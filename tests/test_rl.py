@@ -692,9 +692,9 @@ def test_a_value_floor_raises_the_deep_targets_and_keeps_every_sign(stage):
     p = get_problem("double_integrator")
     h = Const(lambda x: x[..., 0].abs() - 0.5) if stage == "V" else None
     rule = TargetRule(stage, h)
-    stages = {stage: {"network": {"ensemble": None}}}
-    cfg = OmegaConf.create({"value_floor": 0.5, "critic": "value", "network": NET, "stages": stages})
-    floor = value_floor(p, cfg, rule)
+    stages = {stage: {"value_floor": 0.5, "network": {"ensemble": None}}}
+    cfg = OmegaConf.create({"critic": "value", "network": NET, "stages": stages})
+    floor = value_floor(p, cfg, stage, rule)
     assert floor == -0.5 * rule.largest_value(p) < 0
     nets = StageNetworks(p, {"critic": "value", **NET})
     nn.init.normal_(nets.critic.module.net[-1].weight)

@@ -18,11 +18,6 @@ reach_margin_form: true
 # not depend on it (ras_torchrl/reachability.py, scale_reach); a reach after t steps is worth
 # gamma^t * reach_scale * g, so a larger factor keeps slow reaches above the critic's noise
 reach_scale: 1.0
-# f > 0: every stage's targets below -f times its largest positive value (max gbar in H, max g in
-# V and RA) are raised to it. The sets depend only on the signs of the values, which the floor
-# keeps; the critic then fits a range of (1 + f) times the positive one instead of the whole
-# depth of the margins. null: off
-value_floor: null
 # the widths: the smallest measured that keeps the sets and the claims of the wider ones
 # (docs/ablations.md, "Network width"); an update costs about half of one at [128, 128] / [256] x 3
 network:
@@ -88,7 +83,11 @@ replay_buffer:
 # the previous one improved it (a discount that keeps slow reaches can be one at which the critic's
 # errors grow; [] : none), the steps each target backs up along the target actors' path through f
 # (critic=value; where the actors come to rest a value is gamma^k times itself, so a false positive
-# there fades by 1 - gamma^k per backup, not 1 - gamma; 1: the paper's one-step target), and this
+# there fades by 1 - gamma^k per backup, not 1 - gamma; 1: the paper's one-step target), with
+# value_floor f > 0 the targets below -f times the stage's largest positive value (max gbar in H,
+# max g in V and RA) raised to it (the sets depend only on the values' signs, which the floor
+# keeps, and the critic fits a range of 1 + f times the positive one instead of the margins' whole
+# depth; null: off), and this
 # stage's network (null:
 # algo.network's key; e.g. stages.V.network.asinh_scale=0.01 for stage V's critic only).
 # The sets {H >= 0}, {V > 0} do not depend on the discount, but a reach after t steps is worth
@@ -112,6 +111,7 @@ stages:
     disturbance_corners: 0
     retry_gammas: []
     target_steps: 1
+    value_floor: null
     network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null, corners: null}
   V:
     updates: 20000
@@ -126,6 +126,7 @@ stages:
     disturbance_corners: 0
     retry_gammas: []
     target_steps: 4
+    value_floor: null
     network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null, corners: null}
   RA:
     updates: 20000
@@ -140,6 +141,7 @@ stages:
     disturbance_corners: 0
     retry_gammas: []
     target_steps: 4
+    value_floor: null
     network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null, corners: null}
 train:
   log_interval: 100
