@@ -126,7 +126,7 @@ stages:
     disturbance_corners: 0
     retry_gammas: []
     target_steps: 4
-    value_floor: null
+    value_floor: 1.0
     network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null, corners: null}
   RA:
     updates: 20000
@@ -141,7 +141,7 @@ stages:
     disturbance_corners: 0
     retry_gammas: []
     target_steps: 4
-    value_floor: null
+    value_floor: 1.0
     network: {actor_hidden: null, critic_hidden: null, activation: null, ensemble: null, asinh_scale: null, corners: null}
 train:
   log_interval: 100
