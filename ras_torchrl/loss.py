@@ -149,7 +149,7 @@ class MaxMinDDPGLoss(LossModule):
         self.target_steps = int(target_steps)
         #: the actors' pre-activations are held within this bound (``saturation_penalty``); None: free
         self.saturation_bound = saturation_bound
-        #: the targets are raised to at least this (< 0; ``algo.value_floor``); None: free
+        #: the targets are raised to at least this (< 0; ``algo.stages.<S>.value_floor``); None: free
         self.value_floor = value_floor
         #: per network, the slots through which :meth:`_target` swaps its target parameters in
         self._target_slots: dict[str, list] = {}
