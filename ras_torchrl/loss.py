@@ -18,7 +18,9 @@ asinh space").
 With ``target_steps = k > 1`` (``critic="value"``) the target backs up ``k`` steps along the
 target actors' path through ``f``, ``min(avoid_0, max(reach_0, gamma min(avoid_1, ... gamma
 V'(x_k))))``: where the actors come to rest (``x_1 = x_0``) a value is ``gamma^k`` times itself,
-so a false positive there shrinks by ``1 - gamma^k`` per backup instead of ``1 - gamma``.
+so a false positive there shrinks by ``1 - gamma^k`` per backup instead of ``1 - gamma``. With
+``disturbance_corners`` the path's disturbance at each step is the candidate (``pi_d'`` or a box
+corner) with the lowest ``V'`` one step on, as in the last backup's ``min_d``.
 
 With ``network.ensemble = n > 1`` (README, "Stabilising stage V") ``W`` is the lowest of the
 critic's ``n`` members (twin critics for 2, see :mod:`ras_torchrl.networks`).
@@ -258,6 +260,10 @@ class MaxMinDDPGLoss(LossModule):
         value = self._critic_heads(x, u, d, target=True)
         return combine_members(value.transpose(-1, -2)).squeeze(-1)
 
+    def _member_min(self, x: torch.Tensor) -> torch.Tensor:
+        """The critic's heads at ``x``, the lowest ensemble member's per head, ``[..., heads]``."""
+        return combine_members(self.critic.module.heads(x).transpose(-1, -2)).squeeze(-1)
+
     def _candidate_game(self, x, u, d) -> torch.Tensor:
         """``max_u min_d W'(f(x, u, d))``, every head, over the candidates ``u`` in ``{pi_u'(x)} +
         control corners`` and ``d`` in ``{pi_d'(x)} + disturbance corners`` (:func:`candidate_game`:
@@ -265,7 +271,7 @@ class MaxMinDDPGLoss(LossModule):
         with self._target("critic"):
             _, w = candidate_game(
                 self.problem,
-                lambda nxt: combine_members(self.critic.module.heads(nxt).transpose(-1, -2)).squeeze(-1),
+                self._member_min,
                 x,
                 u,
                 d,
@@ -273,6 +279,21 @@ class MaxMinDDPGLoss(LossModule):
                 self.disturbance_corners,
             )
         return w.amin(1).amax(0)
+
+    def _path_disturbance(self, x, u, d) -> torch.Tensor:
+        """The disturbance of one step of a target's path: with disturbance corners
+        (``critic="value"``), the candidate (``pi_d'(x)`` or a corner) that minimises the target
+        critic's ``W'(f(x, u, d))``, the worst case that the path's last backup also takes; else
+        ``pi_d'(x)``."""
+        if not (self.critic_type == "value" and len(self.disturbance_corners)):
+            return d
+        empty = self.control_corners[:0]
+        with self._target("critic"):
+            _, w = candidate_game(self.problem, self._member_min, x, u, d, empty, self.disturbance_corners)
+        flat = d.reshape(-1, d.shape[-1])
+        cd = torch.cat((flat[None], self.disturbance_corners[:, None].expand(-1, len(flat), -1)))
+        worst = w[0, ..., -1].reshape(len(cd), -1).argmin(0)
+        return cd[worst, torch.arange(len(flat), device=d.device)].reshape(d.shape)
 
     def targets(self, td: TensorDictBase) -> torch.Tensor:
         """The stage's Bellman target at the batch for every head, ``[B, 1, heads]``: one backup
@@ -284,7 +305,7 @@ class MaxMinDDPGLoss(LossModule):
         backups = [self.rule(x, td.get(k.target_margin), td.get(k.safety_margin), td.get(k.h_value, None))]
         for _ in range(1, self.target_steps):
             u, d = self._act(x, "control", target=True), self._act(x, "disturbance", target=True)
-            x = self.problem.step(x, u, d)
+            x = self.problem.step(x, u, self._path_disturbance(x, u, d))
             backups.append(self.rule(x, self.problem.target_margin(x), self.problem.safety_margin(x)))
         value = self._next_values(td) if self.target_steps == 1 else self._bootstrap(x)
         for avoid, reach in reversed(backups):

@@ -517,22 +517,36 @@ def test_with_disturbance_corners_the_control_actor_ascends_the_targets_min_over
     assert any(not torch.allclose(g, w) for g, w in zip(grads(lambda: plain.loss_actor(batch(p, x))), got))
 
 
-@pytest.mark.parametrize("stage", ["H", "RA"])
-def test_a_k_step_target_is_one_backup_of_the_k_minus_1_step_target_one_step_on(stage):
+@pytest.mark.parametrize("stage, corners", [("H", 0), ("RA", 0), ("RA", 2)])
+def test_a_k_step_target_is_one_backup_of_the_k_minus_1_step_target_one_step_on(stage, corners):
     """``target_steps = k``: the target at ``x`` backs up, once, the ``(k-1)``-step target at the
     next state of the target actors' path, ``x_1 = f(x, pi_u'(x), pi_d'(x))``; so at a state the
-    actors keep still, a value is ``gamma^k`` times itself."""
+    actors keep still, a value is ``gamma^k`` times itself. With disturbance corners the path's
+    disturbance is the candidate with the lowest ``W'(f(x, pi_u'(x), d))``."""
     torch.manual_seed(0)
     p = get_problem("double_integrator")
     nets = StageNetworks(p, {"critic": "value", **NET})
     nn.init.normal_(nets.critic.module.net[-1].weight)
     rule = TargetRule(stage)
     make = lambda k: MaxMinDDPGLoss(  # noqa: E731
-        nets.control, nets.disturbance, nets.critic, rule, p, "value", 0.9, target_steps=k
+        nets.control,
+        nets.disturbance,
+        nets.critic,
+        rule,
+        p,
+        "value",
+        0.9,
+        target_steps=k,
+        disturbance_corners=corners,
     )
     x = p.sample(256, generator=torch.Generator().manual_seed(3))
     with torch.no_grad():
-        x1 = p.step(x, nets.control.module(x), nets.disturbance.module(x))
+        u, (_, cd) = nets.control.module(x), candidates(p, nets, x)
+        cd = cd[: 1 + (corners > 0) * len(disturbance_vertices(p))]
+        nxt = torch.stack([p.step(x, u, d) for d in cd])
+        worst = nets.value()(nxt)[..., 0].argmin(0)
+        x1 = nxt[worst, torch.arange(len(x))]
+        assert not corners or (worst > 0).any()  # a corner is worse than the actor somewhere
         avoid, reach = rule(x, p.target_margin(x), p.safety_margin(x))
         for k in (2, 3):
             one_on = make(k - 1).targets(batch(p, x1))[:, 0]
