@@ -324,3 +324,23 @@ def test_the_held_out_examples_are_what_their_docstrings_say():
     hanging = torch.tensor([[math.pi - 0.01, 0.0]])
     assert float(value_at(grid, "V", hanging)) > 0  # it swings up from rest, hanging down
     assert 0 < grid.volumes()["as_volume"] < grid.volumes()["target_volume"]
+
+
+def test_the_lagged_cart_is_a_valid_problem_whose_thrust_stays_in_its_box():
+    """examples/lagged_cart.py (written after the defaults were set): a valid problem whose
+    thrust ``a`` never leaves the control box (the lag mixes it with the command), with a
+    non-empty kernel inside the target and a RAS set far larger than it on the default 3-D grid
+    (41 points per axis; at 31 the grid's diffusion empties both)."""
+    from examples.lagged_cart import LaggedCart
+    from ras_torchrl.tabular.solver import solve
+
+    cart = LaggedCart()
+    envs.validate_problem(cart)
+    x = cart.sample(4096, generator=torch.Generator().manual_seed(0))
+    for u in (-cart.u_max, cart.u_max):
+        nxt = cart.step(x, torch.full((len(x), 1), u), torch.zeros(len(x), 1))
+        assert (nxt[:, 2].abs() <= cart.u_max + 1e-6).all()
+        assert ((nxt[:, 2] - x[:, 2]) * u >= -1e-6).all()  # the thrust moves towards the command
+    v = solve(cart, resolution=41, control_points=3, disturbance_points=2, with_ra=False).volumes()
+    assert 0 < v["as_volume"] <= v["target_volume"]
+    assert 10 * v["target_volume"] < v["ras_volume"] < v["safe_volume"]

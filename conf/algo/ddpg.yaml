@@ -76,7 +76,8 @@ replay_buffer:
 # do, e.g. a rest point short of the target where the value is still positive; none before such a
 # score; 0: none; docs/ablations.md, "Failed claims in the batches"), a disturbance
 # box with at most disturbance_corners corners adding them to the disturbance actor's action in the
-# targets' min over d and in the one the control actor ascends (critic=value; the worst case of a
+# targets' min over d, at each step of their path (the worst candidate) and in the min the control
+# actor ascends (critic=value; 2-4 times an update's cost; the worst case of a
 # control-affine system lies on them, so the value and the control learn against it, not against
 # an actor that missed it; 0: the actor alone, as in the paper), the discounts it goes on at, in
 # turn, once the stop rule (train.stop) has ended it, each from its best checkpoint and only while
