@@ -49,13 +49,8 @@ def main() -> None:
                 adversary = sampled_worst_case(
                     problem, control, value, learned, torch.Generator().manual_seed(args.seed + 1)
                 )
-                rates.append(
-                    float(
-                        ras_task_success(problem, rollout(problem, x0, control, adversary, args.steps))
-                        .float()
-                        .mean()
-                    )
-                )
+                success = ras_task_success(problem, rollout(problem, x0, control, adversary, args.steps))
+                rates.append(float(success.float().mean()))
             print(f"| {name} | {rates[0]:.3f} | {rates[1]:.3f} |")
 
 

@@ -253,7 +253,8 @@ class MaxMinDDPGLoss(LossModule):
         return self._bootstrap(x)
 
     def _bootstrap(self, x: torch.Tensor) -> torch.Tensor:
-        """The target networks' value one step on from ``x`` (``critic="value"``), every head."""
+        """The target networks' value at the target actors' play at ``x``, every head: ``W'(f(x, u,
+        d))`` (``critic="value"``) or ``Q'(x, u, d)`` (``critic="q"``)."""
         u, d = self._act(x, "control", target=True), self._act(x, "disturbance", target=True)
         if self.candidates:
             return self._candidate_game(x, u, d)
